@@ -44,3 +44,36 @@ priorities:
 solver:
   max_iterations: 30   # per level; n = 4 needs a handful
   tolerance: 1.0e-6    # relative unmet demand reported as "met"
+
+# Variants, merged over the settings above (mappings key by key, lists replaced)
+# when a weight set names one (`allocation_variant` in config/control/lq.yaml).
+variants:
+  # The split flap as a secondary pitch effector ("daisy chain"), for `ours-gust`
+  # (docs/turbulence.md). The LQ still designs on rudder, elevons and throttle;
+  # the allocator adds the flap as a fifth input, preferred at its scheduled
+  # trim, so it moves only when the elevons cannot deliver the pitch moment
+  # (their position or rate box binds). The elevons are allocated
+  # over their *effective* range: DATCOM's symmetric-elevon data end at -15 deg
+  # and its moment is flat from 15 to 20 deg (dCM -0.0407 / -0.0417), so travel
+  # beyond 15 deg produces almost nothing, and an allocator that believed the
+  # linear slope out to 20 deg would report the demand met when it is not.
+  flap-secondary:
+    inputs: [rudder, elevon_left, elevon_right, throttle, flap]
+    limits:
+      elevon_left:  {min_deg: -15.0, max_deg: 15.0, rate_deg_s: 120.0}
+      elevon_right: {min_deg: -15.0, max_deg: 15.0, rate_deg_s: 120.0}
+      # config/airframe/default.yaml: 0..40 deg; same servo as the elevons
+      flap:         {min_deg: 0.0, max_deg: 40.0, rate_deg_s: 120.0}
+    weights:
+      # the elevons' weight: no priority needs it, since while the elevons can
+      # reach the LQ's command that command is exact and costs nothing, so the
+      # flap stays at its trim (a heavy flap weight would only let the
+      # regularisation eat into the pitch moment once the flap is needed)
+      input: {flap: 2.865}
+    # pitch strictly first: the airframe diverges in pitch (+15.6 rad/s), not in
+    # roll, and with the flap there is pitch authority to spare for it
+    priorities:
+      - [M]
+      - [L]
+      - [X, Z, N]
+      - [Y]

@@ -84,3 +84,4 @@ sets:
     disturbance: dryden
     max_command_rate: {rudder_deg_s: 15, elevon_deg_s: 15, throttle_per_s: 1.0}
     flap_trim_elevon_deg: 0.0
+    allocation_variant: flap-secondary

@@ -160,8 +160,24 @@ def _name_list(sec: Section, key: str, allowed: tuple[str, ...]) -> tuple[str, .
     return tuple(val)
 
 
-def load_allocation_config(name_or_path: str | Path = "allocation") -> AllocationConfig:
+def _overlay(base: dict, over: dict) -> dict:
+    """``base`` with ``over`` merged in, mappings recursively (lists and scalars replace)."""
+    out = dict(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _overlay(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def load_allocation_config(name_or_path: str | Path = "allocation",
+                           variant: str | None = None) -> AllocationConfig:
     """Load and validate ``config/control/<name>.yaml`` (or a path).
+
+    ``variant`` names an entry of the file's ``variants`` mapping, merged over
+    the top level (mappings key by key, lists and values replaced): the
+    flap-as-secondary-pitch-effector allocation of ``ours-gust`` is one.
 
     Raises
     ------
@@ -169,7 +185,15 @@ def load_allocation_config(name_or_path: str | Path = "allocation") -> Allocatio
         Naming the file and the dotted key of the first problem.
     """
     path = resolve_config(name_or_path, "control")
-    root = Section(load_yaml(path), path)
+    data = load_yaml(path)
+    if variant is not None:
+        vs = data.get("variants")
+        if not isinstance(vs, dict) or not isinstance(vs.get(variant), dict):
+            have = sorted(vs) if isinstance(vs, dict) else []
+            raise ConfigError(path, f"variants.{variant}",
+                              f"no such allocation variant (have {have})")
+        data = _overlay({k: v for k, v in data.items() if k != "variants"}, vs[variant])
+    root = Section(data, path)
     inputs = _name_list(root, "inputs", ACT_NAMES)
     axes = _name_list(root, "axes", DEFAULT_AXES) if root.has("axes") else DEFAULT_AXES
     n = len(inputs)

@@ -37,6 +37,14 @@ def trim_feedforward_for(arch: str) -> bool:
     return sec.bool(arch, True)
 
 
+def _allocation_variant(sched: GainSchedule) -> str | None:
+    """The allocation variant the schedule's weight set names (``allocation_variant``)."""
+    from flightsw.control.weights import load_weights
+
+    name = sched.meta.get("weights")
+    return None if name is None else load_weights(name).allocation_variant
+
+
 class ControlChain:
     """Guidance, controller and allocator of one architecture over one mission."""
 
@@ -64,12 +72,15 @@ class ControlChain:
 
         self.guidance = Guidance(mission, trim=alpha_of)
         b0 = sched.B_act[0, 0]
-        acfg = load_allocation_config()
         if self.arch == "lq-alloc":
+            variant = _allocation_variant(sched)
+            acfg = load_allocation_config(variant=variant)
+            if acfg.n_inputs == 5:
+                b0 = np.column_stack([b0, sched.B_flap[0, 0]])
             alloc = ConstrainedAllocator(b0, acfg, demand_space="actuator")
         elif self.arch == "thesis-pinv":
             # the thesis allocates the total demand: u = pinv(B) tau (5.9)
-            alloc = PseudoInverseAllocator(b0, acfg, demand_space="virtual")
+            alloc = PseudoInverseAllocator(b0, load_allocation_config(), demand_space="virtual")
             alloc.set_operating_point(np.zeros(4))
         else:
             alloc = None

@@ -19,6 +19,18 @@ One class serves the three architectures of issue 4:
     allocator turns ``u_trim + du`` into commands inside position and rate
     limits, and integrators stop while it saturates (anti-windup).
 
+    With a five-input allocator (rudder, elevons, throttle, flap: the
+    ``flap-secondary`` variant of ``config/control/allocation.yaml``) the split
+    flap is a secondary pitch effector about its scheduled trim: the allocator
+    moves it only when the elevons' box binds. The LQ still sees four inputs:
+    its elevon commands are *virtual*, the real elevon plus the flap's
+    deflection from trim converted to the symmetric elevon that gives the same
+    pitch moment (``B_flap[M] / (B_eL[M] + B_eR[M])``). The virtual commands are
+    what the command-rate and servo states of the design carry (the flap has
+    the elevons' servo), so the design's state stays consistent with the
+    pitch moment actually commanded. Anti-windup then holds the integrators
+    only when the allocator's top-priority demand is unmet.
+
 With a disturbance model in the design (``gust_*`` states, weight sets with
 ``disturbance: dryden``) the measured gust is fed forward through its gain
 columns: the body-axis air-mass velocity is what the inertial velocity and the
@@ -45,6 +57,15 @@ import numpy as np
 from flightsw.control.schedule import GainSchedule
 
 G0 = 9.80665
+
+
+def _abs_max(x: np.ndarray) -> float:
+    m = 0.0
+    for v in x:
+        a = abs(v)
+        if a > m:
+            m = a
+    return m
 
 
 def _wrap(a: float) -> float:
@@ -102,6 +123,24 @@ class FlightController:
         self._u4t = np.zeros(4)
         self.saturated = False
         self.unmet = np.zeros(6)
+        # flap as a secondary pitch effector (five-input allocator)
+        self.flap_alloc = allocator is not None and allocator.n == 5
+        if self.flap_alloc:
+            names = allocator.config.inputs
+            if names != ("rudder", "elevon_left", "elevon_right", "throttle", "flap"):
+                raise ValueError(f"a five-input allocation must be rudder, elevon_left, "
+                                 f"elevon_right, throttle, flap; got {names}")
+            if schedule.B_flap.size == 0:
+                raise ValueError("the schedule has no flap effectiveness (B_flap): rebuild it")
+            self._top = np.array(allocator.config.priorities[0], dtype=np.int64)
+            self._tol = allocator.config.tolerance
+        self.b_flap = np.zeros(6)
+        self._B5 = np.zeros((6, 5))
+        self._u5t = np.zeros(5)
+        self._du5 = np.zeros(5)
+        self._u5 = np.zeros(5)  # allocator's last real command: rudder, eL, eR, throttle, flap
+        self._v_cmd = np.zeros(3)  # virtual rudder, eL, eR commands (the servo model's input)
+        self.flap_equiv = 0.0  # virtual symmetric elevon the flap adds this tick, rad
         # internal model of the second-order servos (position, rate) for the
         # actuator states of the design; exact discretisation per tick
         self.act_model = actuator_model
@@ -136,6 +175,10 @@ class FlightController:
         self.u_cmd[:] = u_now
         self._u4[0:3] = u_now[0:3]
         self._u4[3] = u_now[4]
+        self._u5[0:4] = self._u4
+        self._u5[4] = u_now[3]
+        self._v_cmd[:] = u_now[0:3]
+        self.flap_equiv = 0.0
         self.thr_est = float(u_now[4])
         self.act[:, 0] = u_now[0:3]
         self.act[:, 1] = 0.0
@@ -168,6 +211,8 @@ class FlightController:
                       self.B_act)
         if not self.redesigned:
             self.K[:] = self._Ks
+        if self.flap_alloc:
+            self.s.lookup_flap(alt, mach, self.b_flap)
         e = self.e
         psi_r = x_ref[8]
         c = math.cos(psi_r)
@@ -257,11 +302,14 @@ class FlightController:
                 self.du[:] = out
             self.du[3] += thr_ff
             al = self.allocator
-            al.set_effectiveness(self.B_act)
-            self._u4t[0:3] = self.u_trim[0:3]
-            self._u4t[3] = self.u_trim[4]
-            al.set_operating_point(self._u4t)
-            self._take(al.allocate(self.du, self._u4, dt))
+            if self.flap_alloc:
+                self._allocate_flap(dt)
+            else:
+                al.set_effectiveness(self.B_act)
+                self._u4t[0:3] = self.u_trim[0:3]
+                self._u4t[3] = self.u_trim[4]
+                al.set_operating_point(self._u4t)
+                self._take(al.allocate(self.du, self._u4, dt))
             result = self.u_cmd
         if self.engage_fade_s > 0:
             self._g0 *= math.exp(-dt / self.engage_fade_s)
@@ -293,7 +341,7 @@ class FlightController:
             self._act_dt = dt
         ph, g = self._act_phi, self._act_gam
         for j in range(3):
-            p, v, c = self.act[j, 0], self.act[j, 1], self.u_cmd[j]
+            p, v, c = self.act[j, 0], self.act[j, 1], self._v_cmd[j]
             self.act[j, 0] = ph[0, 0] * p + ph[0, 1] * v + g[0] * c
             self.act[j, 1] = ph[1, 0] * p + ph[1, 1] * v + g[1] * c
 
@@ -308,5 +356,42 @@ class FlightController:
         self.u_cmd[3] = self.u_trim[3]  # the scheduled flap trim (zero unless designed)
         self.u_cmd[4] = a.u[3]
         self._u4[:] = a.u
+        self._v_cmd[:] = a.u[0:3]
         self.unmet[:] = a.unmet
         self.saturated = bool(a.saturated.any())
+
+    def _allocate_flap(self, dt: float) -> None:
+        """Five-input allocation: the flap picks up the pitch moment the elevons cannot."""
+        B, ut, bf = self._B5, self.u_trim, self.b_flap
+        B[:, 0:4] = self.B_act
+        B[:, 4] = bf
+        al = self.allocator
+        al.set_effectiveness(B)
+        u0 = self._u5t
+        u0[0:3] = ut[0:3]
+        u0[3] = ut[4]
+        u0[4] = ut[3]
+        al.set_operating_point(u0)
+        self._du5[0:4] = self.du  # the LQ asks nothing of the flap: it prefers its trim
+        a = al.allocate(self._du5, self._u5, dt)
+        u = a.u
+        self._u5[:] = u
+        self.u_cmd[0:3] = u[0:3]
+        self.u_cmd[3] = u[4]
+        self.u_cmd[4] = u[3]
+        # the virtual elevons the LQ commanded in effect: real plus flap equivalent
+        m_el = self.B_act[4, 1] + self.B_act[4, 2]
+        fe = bf[4] * (u[4] - ut[3]) / m_el if m_el != 0.0 else 0.0
+        self.flap_equiv = fe
+        self._u4[0] = u[0]
+        self._u4[1] = u[1] + fe
+        self._u4[2] = u[2] + fe
+        self._u4[3] = u[3]
+        self._v_cmd[:] = self._u4[0:3]
+        self.unmet[:] = a.unmet
+        tol = self._tol * (1.0 + _abs_max(a.tau))
+        sat = False
+        for i in self._top:
+            if abs(a.unmet[i]) > tol:
+                sat = True
+        self.saturated = sat

@@ -35,7 +35,8 @@ class GainSchedule:
     ``K[i, j]`` is the gain at ``alts[i]``, ``machs[j]``; ``x_trim`` (12,),
     ``u_trim`` (5: rudder, eL, eR, flap, throttle), ``tau_trim`` (6: the body
     forces and moments the controls and engine supply at trim), ``B_act``
-    (6x4, SI) and the trim airspeed.
+    (6x4, SI), ``B_flap`` (6, per rad: the flap's column, for an allocation
+    that uses it as a secondary effector) and the trim airspeed.
     """
 
     arch: str
@@ -52,6 +53,7 @@ class GainSchedule:
     integrators: tuple[str, ...]
     max_cl_real: np.ndarray = field(default_factory=lambda: np.zeros(0))
     meta: dict = field(default_factory=dict)
+    B_flap: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     # ------------------------------------------------------------------ lookup
     def _weights(self, alt: float, mach: float):
@@ -73,6 +75,15 @@ class GainSchedule:
             out += w10 * arr[i + 1, j]
             out += w11 * arr[i + 1, j + 1]
 
+    def lookup_flap(self, alt: float, mach: float, out: np.ndarray) -> None:
+        """Bilinear interpolation of the flap's effectiveness column (6,) into ``out``."""
+        i, j, fa, fm = self._weights(alt, mach)
+        b = self.B_flap
+        np.multiply(b[i, j], (1 - fa) * (1 - fm), out=out)
+        out += (1 - fa) * fm * b[i, j + 1]
+        out += fa * (1 - fm) * b[i + 1, j]
+        out += fa * fm * b[i + 1, j + 1]
+
     # ------------------------------------------------------------------ storage
     def save(self, path: str | Path) -> None:
         import json
@@ -82,7 +93,7 @@ class GainSchedule:
             x_trim=self.x_trim, u_trim=self.u_trim, tau_trim=self.tau_trim,
             B_act=self.B_act, vt=self.vt, states=np.array(self.states),
             inputs=np.array(self.inputs), integrators=np.array(self.integrators, dtype=str),
-            max_cl_real=self.max_cl_real, meta=json.dumps(self.meta),
+            max_cl_real=self.max_cl_real, meta=json.dumps(self.meta), B_flap=self.B_flap,
         )
 
     @classmethod
@@ -97,6 +108,7 @@ class GainSchedule:
                 inputs=tuple(str(s) for s in z["inputs"]),
                 integrators=tuple(str(s) for s in z["integrators"]),
                 max_cl_real=z["max_cl_real"], meta=json.loads(str(z["meta"])),
+                B_flap=z["B_flap"] if "B_flap" in z.files else np.zeros(0),
             )
 
 
@@ -212,6 +224,34 @@ def gust_model(airframe, trim) -> tuple[np.ndarray, np.ndarray]:
     return E, L / float(trim.tas)
 
 
+# flap step for its effectiveness column, rad (0.01 deg, as the other surfaces)
+_H_FLAP = 1e-2 * np.pi / 180.0
+
+
+def flap_effectiveness(airframe, trim) -> np.ndarray:
+    """``d loads / d flap`` (6, SI per rad) at a trim: the flap's column of (5.13).
+
+    Central differences on the simulator's loads, one-sided (upward) when the
+    trim flap sits at its lower limit (the thesis' flap-zero trims).
+    """
+    from sim.model import plant_of
+
+    plant = plant_of(airframe)
+    x0 = np.asarray(trim.x0, float)
+    surf = np.asarray(trim.u0[:4], float)
+    lo = airframe.actuators.flap_min_rad
+
+    def loads(f: float) -> np.ndarray:
+        s = surf.copy()
+        s[3] = f
+        return np.asarray(plant.loads(x0, s, trim.thrust)[0], float)
+
+    f0 = surf[3]
+    if f0 - _H_FLAP < lo:
+        return (loads(f0 + _H_FLAP) - loads(f0)) / _H_FLAP
+    return (loads(f0 + _H_FLAP) - loads(f0 - _H_FLAP)) / (2.0 * _H_FLAP)
+
+
 def trim_control_forces(airframe, trim) -> np.ndarray:
     """Body forces and moments the surfaces and engine supply at a trim point.
 
@@ -259,10 +299,10 @@ def build_schedule(airframe, arch: str, weights: DesignWeights, alts, machs,
         raise ValueError(f"unknown architecture {arch!r}; choose from {ARCHS}")
     alts = np.asarray(alts, float)
     machs = np.asarray(machs, float)
-    Ks, xs, us, taus, bs, vts, cl = [], [], [], [], [], [], []
+    Ks, xs, us, taus, bs, vts, cl, bf = [], [], [], [], [], [], [], []
     model = None
     for alt in alts:
-        rowK, rowx, rowu, rowt, rowb, rowv, rowc = [], [], [], [], [], [], []
+        rowK, rowx, rowu, rowt, rowb, rowv, rowc, rowf = [], [], [], [], [], [], [], []
         for mach in machs:
             K, trim, lin, model = design_point(airframe, arch, weights, float(alt),
                                                float(mach), dt, actuators)
@@ -273,6 +313,7 @@ def build_schedule(airframe, arch: str, weights: DesignWeights, alts, machs,
             rowb.append(actuator_effectiveness(lin))
             rowv.append(trim.tas)
             rowc.append(_stability_margin(model, K, dt))
+            rowf.append(flap_effectiveness(airframe, trim))
         Ks.append(rowK)
         xs.append(rowx)
         us.append(rowu)
@@ -280,6 +321,7 @@ def build_schedule(airframe, arch: str, weights: DesignWeights, alts, machs,
         bs.append(rowb)
         vts.append(rowv)
         cl.append(rowc)
+        bf.append(rowf)
     states = model.states
     if weights.command_rate_max is not None:
         states = states + tuple(f"cmd_{n}" for n in model.inputs)
@@ -290,4 +332,5 @@ def build_schedule(airframe, arch: str, weights: DesignWeights, alts, machs,
         max_cl_real=np.array(cl),
         meta={"airframe": airframe.name, "weights": weights.name, "dt": dt,
               "actuators": actuators},
+        B_flap=np.array(bf),
     )

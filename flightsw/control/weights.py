@@ -33,6 +33,9 @@ class DesignWeights:
     # (within its limits) that trims the symmetric elevon to this angle (rad);
     # None: flap at zero (the thesis, 5.2)
     flap_trim_elevon: float | None = None
+    # a variant of config/control/allocation.yaml (``variants``) the controller
+    # allocates with, e.g. "flap-secondary"; None: the plain allocation
+    allocation_variant: str | None = None
 
     def state_max_for(self, with_actuators: bool) -> np.ndarray:
         """Bryson maxima in design-state order (12, [thr], [actuators], integrals, [gust]).
@@ -105,8 +108,14 @@ def _set(sec: Section, name: str) -> DesignWeights:
             raise ConfigError(sec.path, f"{sec.prefix}.flap_trim_elevon_deg",
                               "the flap trim is for the actuator design model")
         flap_trim = sec.float("flap_trim_elevon_deg") * DEG
+    variant = None
+    if sec.has("allocation_variant"):
+        if model != "actuator":
+            raise ConfigError(sec.path, f"{sec.prefix}.allocation_variant",
+                              "an allocation variant is for the actuator design model")
+        variant = sec.str("allocation_variant")
     return DesignWeights(name, model, state_max, inp, tuple(names), act_max, disturbance,
-                         rate_max, flap_trim)
+                         rate_max, flap_trim, variant)
 
 
 def load_weights(name: str, path: str | Path = "lq") -> DesignWeights:

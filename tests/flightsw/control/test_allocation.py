@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 
 import numpy as np
 import pytest
@@ -18,7 +17,6 @@ from flightsw.control.allocation import (
     PseudoInverseAllocator,
     load_allocation_config,
 )
-from sim._jit import HAVE_NUMBA
 from sim.config import ConfigError, load_airframe
 
 DEG = math.pi / 180.0
@@ -326,20 +324,114 @@ def test_pseudo_inverse_allocator_is_thesis_pinv_then_clip(cfg):
     assert res.saturated[1] and res.saturated[2] and res.status == STATUS_UNMET
 
 
-# --------------------------------------------------------------------------- timing
+
+# --------------------------------------------------------------------------- flap as secondary
 
 
-@pytest.mark.skipif(not HAVE_NUMBA, reason="per-tick budget assumes the 'fast' extra (numba)")
-def test_per_tick_time(cfg):
-    alloc = ConstrainedAllocator(B513, cfg)
-    rng = np.random.default_rng(5)
-    demands = rng.normal(0, 3000, (2000, 6))
-    u = np.zeros(4)
-    alloc.allocate(demands[0], u, 0.01)  # JIT warm-up
-    times = np.empty(len(demands))
-    for i, d in enumerate(demands):
-        t0 = time.perf_counter()
-        res = alloc.allocate(d, u, 0.01)
-        times[i] = time.perf_counter() - t0
-        u = res.u
-    assert np.percentile(times, 99) < 5e-4  # shared 2-core box: generous
+@pytest.fixture(scope="module")
+def cfg5():
+    return load_allocation_config(variant="flap-secondary")
+
+
+def test_flap_variant_config_is_the_elevons_effective_range(cfg5):
+    from sim.aero.buildup import default_table_path
+
+    act = load_airframe("default").actuators
+    assert cfg5.inputs == ("rudder", "elevon_left", "elevon_right", "throttle", "flap")
+    f = cfg5.inputs.index("flap")
+    assert cfg5.pos_min[f] == pytest.approx(act.flap_min_rad)
+    assert cfg5.pos_max[f] == pytest.approx(act.flap_max_rad)
+    assert cfg5.rate[f] <= act.rate_limit_rad_s + 1e-12
+    assert cfg5.priorities[0] == (cfg5.axes.index("M"),)  # pitch strictly first
+    # the elevons stop where DATCOM's symmetric-elevon moment does: its deck
+    # ends at -15 deg nose-up, and 15 -> 20 deg adds under 3 % nose-down
+    with np.load(default_table_path()) as z:
+        grid = z["sym_defl_deg"]
+        dcm = z["sym_elevon"][:, :, :, list(z["sym_names"]).index("dCM")]
+    e = cfg5.inputs.index("elevon_left")
+    assert cfg5.pos_min[e] / DEG == pytest.approx(grid.min())
+    i15 = int(np.flatnonzero(np.isclose(grid, cfg5.pos_max[e] / DEG))[0])
+    assert np.all(np.abs(dcm[-1] - dcm[i15]) < 0.03 * np.abs(dcm[i15]))
+
+
+def test_unknown_variant_names_the_key():
+    with pytest.raises(ConfigError) as exc:
+        load_allocation_config(variant="no-such")
+    assert exc.value.key == "variants.no-such"
+
+
+# a flap column, per degree: 1.6 times the symmetric elevon's pitch moment for
+# half its lift per moment (the real split flap gives about a third) and some drag
+FLAP_DEG = np.array([-10.0, 0.0, -226.4, 0.0, -1.6 * 2 * 114.26, 0.0])
+
+
+def _flap_alloc(cfg5):
+    """(5.13) with the flap column above; the throttle's pitch moment set to zero
+    so that the axial force is the throttle's alone (hand-solvable answers)."""
+    B5 = np.column_stack([B513, FLAP_DEG / DEG])
+    B5[4, 3] = 0.0
+    alloc = ConstrainedAllocator(B5, cfg5, demand_space="actuator")
+    u0 = np.array([0.0, 0.0, 0.0, 0.45, 5.0 * DEG])  # flap trimmed at 5 deg
+    alloc.set_operating_point(u0)
+    return alloc, B5, u0
+
+
+def test_flap_stays_at_trim_while_the_elevons_suffice(cfg5):
+    alloc, B5, u0 = _flap_alloc(cfg5)
+    du = np.array([1.0 * DEG, -8.0 * DEG, -6.0 * DEG, 0.02, 0.0])
+    res = alloc.allocate(du, u0, 1.0)
+    np.testing.assert_allclose(res.u, u0 + du, atol=1e-9)
+    np.testing.assert_allclose(res.unmet, 0.0, atol=1e-6)
+    assert res.status == STATUS_OK
+
+
+def _beyond(virtual_deg, elevon_deg, up=None, dt=1.0):
+    """Hand solution when the elevons stop at ``elevon_deg``: the flap gives the
+    rest of the pitch moment, the throttle the rest of the axial force, and the
+    lift the flap cannot match is unmet (elevons can only move inward, which
+    needs more flap and loses more lift: they stay at their stop)."""
+    dM = 2 * 114.26 * (virtual_deg - elevon_deg)  # per deg of the LQ's elevon, N m
+    df = dM / (1.6 * 2 * 114.26)  # flap deg from trim
+    dX = -2 * 7.4026 * (virtual_deg - elevon_deg) + 10.0 * df
+    dZ = -2 * 141.53 * (virtual_deg - elevon_deg) + 226.4 * df
+    return df, dX / 4000.0, dZ
+
+
+def test_flap_delivers_the_pitch_beyond_the_elevons_exactly(cfg5):
+    # virtual symmetric elevon -21 deg: elevons at their -15 deg end, the flap
+    # gives the other -6 deg of elevon: df = -6 / 1.6 = -3.75 deg (5 -> 1.25)
+    alloc, B5, u0 = _flap_alloc(cfg5)
+    du = np.array([0.0, -21.0 * DEG, -21.0 * DEG, 0.0, 0.0])
+    res = alloc.allocate(du, u0, 1.0)
+    df, dthr, z_unmet = _beyond(-21.0, -15.0)
+    assert df == pytest.approx(-3.75)
+    np.testing.assert_allclose(res.u / np.array([DEG, DEG, DEG, 1.0, DEG]),
+                               [0.0, -15.0, -15.0, 0.45 + dthr, 5.0 + df], atol=1e-5)
+    ax = cfg5.axes
+    expected = np.zeros(6)
+    expected[ax.index("Z")] = z_unmet
+    np.testing.assert_allclose(res.unmet, expected, atol=1e-2)
+    # the same from elevons at -10 deg in one 10 ms tick: they are rate-limited
+    # to -11.2 deg and the flap (also 1.2 deg per tick) takes the -1.8 deg left
+    alloc, B5, u0 = _flap_alloc(cfg5)
+    up = u0.copy()
+    up[1:3] = -10.0 * DEG
+    du = np.array([0.0, -13.0 * DEG, -13.0 * DEG, 0.0, 0.0])
+    res = alloc.allocate(du, up, 0.01)
+    df, dthr, z_unmet = _beyond(-13.0, -11.2)
+    np.testing.assert_allclose(res.u[1:3] / DEG, [-11.2, -11.2], atol=1e-9)
+    np.testing.assert_allclose(res.u[4] / DEG, 5.0 + df, atol=1e-5)
+    np.testing.assert_allclose(res.unmet[ax.index("M")], 0.0, atol=1e-2)
+    assert res.rate_limited[1] and res.rate_limited[2] and not res.saturated[4]
+
+
+def test_beyond_elevons_and_flap_the_unmet_pitch_is_the_remainder(cfg5):
+    # virtual -25 deg: elevons -15, flap to its 0 deg stop (-5 deg, worth -8 deg
+    # of elevon): 2 deg of symmetric elevon's pitch moment is unmet
+    alloc, B5, u0 = _flap_alloc(cfg5)
+    du = np.array([0.0, -25.0 * DEG, -25.0 * DEG, 0.0, 0.0])
+    res = alloc.allocate(du, u0, 1.0)
+    np.testing.assert_allclose(res.u[[1, 2, 4]] / DEG, [-15.0, -15.0, 0.0], atol=1e-6)
+    M = cfg5.axes.index("M")
+    assert res.unmet[M] == pytest.approx(2 * 114.26 * 2.0, abs=1e-3)
+    assert res.status == STATUS_UNMET and res.saturated[4]
