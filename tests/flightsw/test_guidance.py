@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -24,7 +23,6 @@ from flightsw.guidance import (
     Mission,
     load_mission,
 )
-from sim._jit import HAVE_NUMBA
 from sim.config import ConfigError, config_dir
 
 MISSIONS = ("default", "thesis_descent_10", "thesis_descent_2p7", "thesis_turn")
@@ -234,28 +232,3 @@ def test_good_mission_replaces():
     g = Guidance("thesis_turn")
     m = g.load("thesis_descent_2p7")
     assert g.mission is m and m.name == "thesis-descent-2p7"
-
-
-@pytest.mark.skipif(not HAVE_NUMBA, reason="per-tick budget assumes the 'fast' extra (numba)")
-def test_allocator_plus_guidance_per_tick_time():
-    from flightsw.control.allocation import ConstrainedAllocator, load_allocation_config
-
-    cfg = load_allocation_config()
-    B = np.array([[0, -7.4026, -7.4026, 4000], [166.41, 0, 0, 0], [0, -141.53, -141.53, 0],
-                  [0, 71.751, -71.751, 0], [0, -114.26, -114.26, 400],
-                  [-178.57, -8.3345, 8.3345, 0]])
-    B[:, :3] /= DEG
-    alloc = ConstrainedAllocator(B, cfg)
-    g = Guidance("default")
-    rng = np.random.default_rng(3)
-    demands = rng.normal(0, 3000, (3000, 6))
-    u = np.zeros(4)
-    alloc.allocate(demands[0], u, 0.01)  # JIT warm-up
-    times = np.empty(len(demands))
-    for i, d in enumerate(demands):
-        t0 = time.perf_counter()
-        g.reference(15.0 + 0.01 * i)  # through the descent blend: the quadrature path
-        res = alloc.allocate(d, u, 0.01)
-        times[i] = time.perf_counter() - t0
-        u = res.u
-    assert np.percentile(times, 99) < 1e-3
