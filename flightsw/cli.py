@@ -3,7 +3,7 @@
 Subcommands::
 
     flightsw scenario NAME [--arch A] [--actuators M] [--turbulence L] [--seed N]
-                           [--json] [--plot DIR]
+                           [--turbulence-start stationary|rest] [--json] [--plot DIR]
     flightsw scenario --list
     flightsw sitl [--mission FILE] [--lockstep|--realtime] [--speed X] [--duration S]
                   [--out DIR]
@@ -22,6 +22,7 @@ from sim.config import ConfigError
 def _scenario(argv: list[str]) -> int:
     from flightsw.control.schedule import ARCHS
     from flightsw.scenario import TURBULENCE, fly, load_scenario, scenario_names
+    from sim.model import TURBULENCE_STARTS
 
     ap = argparse.ArgumentParser(prog="python -m flightsw scenario",
                                  description="Fly a closed-loop scenario in-process.")
@@ -31,6 +32,10 @@ def _scenario(argv: list[str]) -> int:
     ap.add_argument("--actuators", default="realistic", choices=("instant", "realistic"))
     ap.add_argument("--turbulence", default="none", choices=TURBULENCE)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--turbulence-start", choices=TURBULENCE_STARTS, default=None,
+                    help="Dryden filters at rest at t = 0 (the thesis' Simulink blocks) or "
+                         "stationary (the aircraft starts inside a gust); default: the "
+                         "scenario's")
     ap.add_argument("--duration", type=float, default=None, help="override, s")
     ap.add_argument("--resolve", action="store_true",
                     help="online re-design when the flight condition moves (off the control path)")
@@ -45,7 +50,7 @@ def _scenario(argv: list[str]) -> int:
         ap.error("a scenario name is required (or --list)")
     scn = load_scenario(a.name)
     res = fly(scn, arch=a.arch, actuators=a.actuators, turbulence=a.turbulence, seed=a.seed,
-              duration_s=a.duration, resolve=a.resolve)
+              duration_s=a.duration, resolve=a.resolve, turbulence_start=a.turbulence_start)
     m = res["metrics"]
     m["thesis"] = scn.thesis
     if a.plot:

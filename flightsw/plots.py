@@ -66,7 +66,7 @@ def plot_flight(log: dict, out_dir: str | Path, stem: str, title: str = "") -> l
         ax[i].plot(t, ref[:, j] * d, "--", label="reference")
         ax[i].set_ylabel(f"{name} (deg)")
     s = log["surfaces"] * d
-    for j, name in enumerate(("rudder", "elevon L", "elevon R")):
+    for j, name in enumerate(("rudder", "elevon L", "elevon R", "flap")):
         ax[3].plot(t, s[:, j], label=name)
     ax[3].set_ylabel("surfaces (deg)")
     ax[3].set_xlabel("time (s)")

@@ -21,6 +21,7 @@ import numpy as np
 from flightsw.control.schedule import ARCHS, GainSchedule, build_schedule
 from flightsw.control.weights import load_weights
 from sim.config import ConfigError, Section, config_dir, load_airframe, load_yaml, resolve_config
+from sim.model import TURBULENCE_STARTS
 from sim.state import NAV_ALPHA, NAV_ALT, NAV_X
 
 DEG = math.pi / 180.0
@@ -43,6 +44,8 @@ class Scenario:
     settle_band_deg: float
     steady_window_s: float
     thesis: dict = field(default_factory=dict)
+    # how the Dryden filters start (sim.model.TURBULENCE_STARTS)
+    turbulence_start: str = "stationary"
 
 
 def scenario_names() -> list[str]:
@@ -74,6 +77,7 @@ def load_scenario(name_or_path: str) -> Scenario:
         settle_band_deg=met.float("settle_band_deg", 1.0, positive=True),
         steady_window_s=met.float("steady_window_s", 10.0, positive=True),
         thesis=dict(root.data.get("thesis", {}) or {}),
+        turbulence_start=root.str("turbulence_start", "stationary", choices=TURBULENCE_STARTS),
     )
 
 
@@ -146,11 +150,13 @@ def start_state(af, sched: GainSchedule, mission):
 
 def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
         turbulence: str = "none", seed: int = 0, duration_s: float | None = None,
-        record: bool = True, resolve: bool = False) -> dict:
+        record: bool = True, resolve: bool = False,
+        turbulence_start: str | None = None) -> dict:
     """Fly one scenario; returns ``{"metrics": ..., "log": ...}``.
 
     ``resolve`` turns on the online re-design (lockstep: applied at a
-    deterministic time, so the run stays reproducible).
+    deterministic time, so the run stays reproducible). ``turbulence_start``
+    overrides the scenario's (``"stationary"`` or ``"rest"``).
     """
     from flightsw.control.chain import ControlChain, trim_feedforward_for
     from flightsw.guidance import load_mission
@@ -160,6 +166,9 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
         raise ValueError(f"--arch must be one of {ARCHS}")
     if turbulence not in TURBULENCE:
         raise ValueError(f"--turbulence must be one of {TURBULENCE}")
+    tstart = scn.turbulence_start if turbulence_start is None else turbulence_start
+    if tstart not in TURBULENCE_STARTS:
+        raise ValueError(f"--turbulence-start must be one of {TURBULENCE_STARTS}")
     af = load_airframe(scn.airframe)
     sched = schedule_for(af, arch, scn.weights[arch], scn.schedule_alts, scn.schedule_machs,
                          scn.dt, actuators)
@@ -168,7 +177,8 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
     if resolve:
         chain.enable_resolver(lockstep=True)
     sim = Simulator(af, dt=scn.dt, turbulence=turbulence, seed=seed, wind_ned=scn.wind_ned,
-                    actuator_mode=actuators, force_input=(arch == "thesis-force"))
+                    actuator_mode=actuators, force_input=(arch == "thesis-force"),
+                    turbulence_start=tstart)
     tr, xs = start_state(af, sched, mission)
     sim.reset(x0=xs, u0=tr.u0, thrust0=tr.thrust)
     chain.reset(np.asarray(tr.u0, float))
@@ -184,6 +194,7 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
     log_unmet = np.zeros((n, 6))
     log_alpha = np.zeros(n)
     log_sat = np.zeros(n, dtype=bool)
+    log_flap = np.zeros(n)  # flap command minus its scheduled trim (the secondary use)
     for k in range(n):
         t = sim.t
         chain.guide(t)
@@ -194,6 +205,8 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
         log_ref[k] = chain.x_ref
         log_unmet[k] = ctrl.unmet
         log_sat[k] = ctrl.saturated
+        if arch != "thesis-force":
+            log_flap[k] = ctrl.u_cmd[3] - ctrl.u_trim[3]
         sim.step(out)
         nav = sim.nav
         log_surf[k] = sim.surfaces
@@ -205,10 +218,11 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
     chain.close()
     log = {"t": log_t[:n], "x": log_x[:n], "ref": log_ref[:n], "surfaces": log_surf[:n],
            "thrust": log_thrust[:n], "unmet": log_unmet[:n], "alpha": log_alpha[:n],
-           "saturated": log_sat[:n]}
+           "saturated": log_sat[:n], "flap_from_trim": log_flap[:n]}
     metrics = score(scn, af, log, arch)
     metrics.update({"scenario": scn.name, "arch": arch, "actuators": actuators,
-                    "turbulence": turbulence, "seed": seed, "duration_s": float(n * scn.dt),
+                    "turbulence": turbulence, "turbulence_start": tstart, "seed": seed,
+                    "duration_s": float(n * scn.dt),
                     "airframe": af.name,
                     "schedule_max_closed_loop_real": float(np.max(sched.max_cl_real)),
                     "online_redesigns": chain.resolver.designs if chain.resolver else 0})
@@ -257,9 +271,13 @@ def score(scn: Scenario, af, log: dict, arch: str) -> dict:
         "max_thrust_N": float(np.max(log["thrust"])),
         "actuator_travel_deg": {
             n: float(np.sum(np.abs(np.diff(surf[:, i]))) / DEG)
-            for i, n in enumerate(("rudder", "elevon_left", "elevon_right"))
+            for i, n in enumerate(("rudder", "elevon_left", "elevon_right", "flap"))
         },
         "max_surface_deg": float(np.max(np.abs(surf[:, :3])) / DEG),
+        # the split flap: scheduled pitch trim, and secondary pitch effector
+        # under the flap-secondary allocation (config/control/allocation.yaml)
+        "flap_range_deg": [float(np.min(surf[:, 3]) / DEG), float(np.max(surf[:, 3]) / DEG)],
+        "max_flap_from_trim_deg": float(np.max(np.abs(log["flap_from_trim"])) / DEG),
         "max_surface_rate_deg_s": float(np.max(np.abs(rate[:, :3])) / DEG),
         "saturated_fraction": float(np.mean(log["saturated"])),
         "final_alt_m": float(-x[-1, 2]),

@@ -66,6 +66,10 @@ MP_MASS, MP_LAT = 0, 1
 # layout of the flight-condition output of :func:`loads`
 FC_ALPHA, FC_BETA, FC_VT, FC_MACH, FC_QBAR, FC_RHO, FC_SOUND, FC_G, FC_ALT = range(9)
 N_FC = 9
+#: how the Dryden filters start: in their stationary distribution (the default:
+#: the aircraft starts inside a gust, in equilibrium with the local air), or at
+#: rest (zero gust at t = 0, as Simulink's Dryden blocks that the thesis used)
+TURBULENCE_STARTS = ("stationary", "rest")
 # layout of the scratch vector used by the kernels
 _W_AERO, _W_ENG, _W_F, _W_M, _W_GB = 0, 6, 12, 15, 18
 N_WORK = 21
@@ -333,6 +337,7 @@ class Simulator:
         :class:`sim.turbulence.DrydenTurbulence` (e.g. ``'light'``, ``'moderate'``,
         ``'severe'``).
     seed : turbulence seed.
+    turbulence_start : ``'stationary'`` or ``'rest'`` (:data:`TURBULENCE_STARTS`).
     wind_ned : steady wind (m/s, NED: the velocity of the air).
     attitude : ``'euler'`` (thesis) or ``'quaternion'`` (all attitudes).
     actuator_mode : ``None`` for the airframe's, or ``'instant'`` / ``'realistic'``.
@@ -351,7 +356,11 @@ class Simulator:
                  turbulence: str = "none", seed: int = 0,
                  wind_ned: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0),
                  attitude: str = "euler", actuator_mode: str | None = None,
-                 force_input: bool = False, aero: AeroModel | None = None):
+                 force_input: bool = False, aero: AeroModel | None = None,
+                 turbulence_start: str = "stationary"):
+        if turbulence_start not in TURBULENCE_STARTS:
+            raise ValueError(f"turbulence_start must be one of {TURBULENCE_STARTS}, "
+                             f"got {turbulence_start!r}")
         if not isinstance(airframe, Airframe):
             airframe = load_airframe(airframe)
         if attitude not in ("euler", "quaternion"):
@@ -365,6 +374,7 @@ class Simulator:
         self.attitude = attitude
         self.force_input = bool(force_input)
         self.turbulence = turbulence
+        self.turbulence_start = turbulence_start
         self.seed = int(seed)
         self.wind_ned = np.ascontiguousarray(wind_ned, dtype=float).reshape(3)
         act_cfg = airframe.actuators
@@ -432,7 +442,8 @@ class Simulator:
             return
         from sim.turbulence import DrydenTurbulence
 
-        self._turb = DrydenTurbulence(self.turbulence, seed, self.dt)
+        self._turb = DrydenTurbulence(self.turbulence, seed, self.dt,
+                                      stationary_start=self.turbulence_start == "stationary")
 
     def reset(self, x0: np.ndarray | None = None, u0: np.ndarray | None = None,
               thrust0: float | None = None, seed: int | None = None) -> None:
@@ -451,7 +462,10 @@ class Simulator:
 
         With turbulence, the first gust of the record is drawn here and added
         to the body velocity, so the aircraft starts in equilibrium with the
-        air around it (``x0`` is air-relative, like a trim).
+        air around it (``x0`` is air-relative, like a trim). With
+        ``turbulence_start="rest"`` the Dryden filters start from rest (as
+        Simulink's Dryden blocks, which the thesis used): the gust is zero at
+        ``t = 0`` and builds up over a few ``L / V``.
         """
         if seed is not None:
             self.seed = int(seed)
@@ -488,7 +502,8 @@ class Simulator:
         self._gust[:] = 0.0
         self._gust_ready = False
         self._start_turbulence(self.seed)
-        if self._turb is not None:
+        # from rest the gust at t = 0 is zero: the first step draws the first one
+        if self._turb is not None and self.turbulence_start == "stationary":
             # Start inside the first gust of the record, in equilibrium with the
             # local air: the air-relative state is the requested one (a trim
             # stays a trim), the inertial velocity carries the gust. Starting

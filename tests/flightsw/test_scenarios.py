@@ -1,6 +1,8 @@
 """Issue-4 targets, our architecture with realistic actuators (thesis' figure in brackets).
 
-Calm-air targets only; the turbulent ones are reported in the README (not met yet).
+Turbulent targets on the first seeds (the README's table has 25 per scenario,
+from ``python benchmarks/scenarios.py --seeds``); the scenarios start the
+Dryden filters at rest, as the thesis' Simulink blocks did.
 """
 
 import pytest
@@ -37,6 +39,36 @@ def test_turn_300s_path_error_below_3m_and_attitude_settled_in_20s():
     assert m["max_path_error_m"] < 3.0
     assert m["settling_time_s"] < 20.0
     assert m["limit_violations"] == 0
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_altitude_hold_moderate_turbulence_max_error_below_2m(seed):
+    # [about 1 m with force input (6.1.1); up to 25 m once allocated (Fig 6.8)]
+    m = _fly("hold", turbulence="moderate", seed=seed)
+    assert m["duration_s"] == pytest.approx(60.0)  # flown to the end: no departure
+    assert m["max_alt_error_m"] < 2.0
+    assert m["limit_violations"] == 0
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_descent_2p7_mps_moderate_turbulence_mean_below_0p5m_max_below_3m(seed):
+    # [1.67 m mean, +4/-6 m with integral action and instant actuators (Fig 7.4)]
+    m = _fly("descent-2.7", turbulence="moderate", seed=seed)
+    assert m["duration_s"] == pytest.approx(170.0)
+    assert m["mean_abs_alt_error_m"] < 0.5
+    assert m["max_alt_error_m"] < 3.0
+    assert m["limit_violations"] == 0
+
+
+def test_hold_in_turbulence_uses_the_flap_only_as_a_secondary_effector():
+    # the flap follows its scheduled pitch trim and leaves it only when the
+    # elevons' box binds: in light turbulence (elevons well inside +-15 deg) never
+    m = _fly("hold", turbulence="light", seed=0)
+    assert m["flap_range_deg"][0] > 4.0  # the scheduled pitch trim of ours-gust, ~5 deg
+    assert m["max_surface_deg"] < 15.0
+    assert m["max_flap_from_trim_deg"] < 1e-6  # solver precision
+    m = _fly("hold", turbulence="moderate", seed=2)
+    assert m["max_flap_from_trim_deg"] > 1.0  # ... and in moderate turbulence it is used
 
 
 def test_same_seed_same_flight():
@@ -78,3 +110,25 @@ def test_online_redesign_during_the_descent_keeps_the_target():
     assert m["online_redesigns"] >= 10
     assert m["max_alt_error_m"] < 2.0
     assert m["limit_violations"] == 0
+
+
+def test_bad_turbulence_start_names_the_key(tmp_path):
+    from sim.config import ConfigError, config_dir
+
+    text = (config_dir() / "scenarios" / "hold.yaml").read_text()
+    p = tmp_path / "bad.yaml"
+    p.write_text(text.replace("turbulence_start: rest", "turbulence_start: frozen"))
+    with pytest.raises(ConfigError) as exc:
+        load_scenario(str(p))
+    assert exc.value.key == "turbulence_start" and str(p) in str(exc.value)
+
+
+def test_cli_turbulence_start_flag_reaches_the_json(capsys):
+    import json
+
+    from flightsw.cli import main
+
+    assert main(["scenario", "hold", "--turbulence", "light", "--turbulence-start",
+                 "stationary", "--duration", "1", "--json"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    assert m["turbulence_start"] == "stationary" and m["turbulence"] == "light"

@@ -234,3 +234,25 @@ def test_turbulent_start_is_in_equilibrium_with_the_local_air():
     a0 = rough.nav[NAV_ALPHA]
     rough.step(np.asarray(rough.default_trim().u0, float))
     assert abs(rough.nav[NAV_ALPHA] - a0) < np.radians(0.2)
+
+
+def test_turbulence_from_rest_starts_calm_and_builds_up():
+    # Simulink's Dryden blocks (the thesis' 4.2.2) start with their filters at rest
+    from sim.model import Simulator
+
+    calm = Simulator("default", dt=0.01)
+    calm.reset()
+    rest = Simulator("default", dt=0.01, turbulence="moderate", seed=4, turbulence_start="rest")
+    rest.reset()
+    np.testing.assert_array_equal(rest.x, calm.x)  # no gust at t = 0: exactly the trim
+    u = np.asarray(rest.default_trim().u0, float)
+    g = []
+    for _ in range(1000):
+        rest.step(u)
+        g.append(rest._gust.copy())
+    g = np.abs(np.array(g))
+    # one step from rest: a gust of order sigma sqrt(2 dt V / L) (0.2 m/s), not sigma
+    assert g[0].max() < 0.5
+    assert g[-200:].max() > 0.5
+    with pytest.raises(ValueError, match="turbulence_start"):
+        Simulator("default", turbulence="moderate", turbulence_start="cold")

@@ -190,6 +190,25 @@ def test_statistics_survive_changing_flight_condition() -> None:
     np.testing.assert_allclose(y.var(axis=0), t.sigma**2, rtol=0.10)
 
 
+def test_start_from_rest_variance_grows_as_the_markov_process() -> None:
+    # u is first-order (Markov, time constant L/V): from rest its ensemble
+    # variance is sigma^2 (1 - exp(-2 V t / L)); the stationary start has sigma^2 at once
+    n_ens, dt = 1000, 0.05
+    ys, yst = [], []
+    for seed in range(n_ens):
+        t = DrydenTurbulence("moderate", seed, dt, stationary_start=False)
+        ys.append(t.sample(80, H, V)[:, 0])
+        yst.append(DrydenTurbulence("moderate", seed, dt).sample(1, H, V)[0, 0])
+    sigma, L = float(t.sigma[0]), float(t.scale_length[0])
+    ys = np.array(ys)
+    tk = dt * np.arange(1, 81)
+    for k in (int(round(0.25 * L / V / dt)), int(round(0.5 * L / V / dt)), 79):
+        expect = sigma**2 * (1.0 - math.exp(-2.0 * V * tk[k] / L))
+        # ensemble of 1000: the variance estimate scatters by sqrt(2/1000) = 4.5 %
+        assert ys[:, k].var() == pytest.approx(expect, rel=0.15)
+    assert np.var(yst) == pytest.approx(sigma**2, rel=0.15)
+
+
 # ------------------------------------------------------------------ reproducibility
 
 
