@@ -4,6 +4,7 @@ Usage::
 
     python benchmarks/scenarios.py [--json] [--quick] [--jobs N] [--duration S]
                                    [--scenario NAME ...] [--arch A ...]
+    python benchmarks/scenarios.py --seeds N [--jobs N] [--json]
 
 Flies every scenario (``hold``, ``descent-10``, ``descent-2.7``, ``turn``) for
 every architecture (``thesis-force``, ``thesis-pinv``, ``lq-alloc``), actuator
@@ -24,6 +25,13 @@ A flight the simulator stops early (state non-finite or altitude below 0;
 most (ours calm and in moderate turbulence, the thesis' two with instant
 actuators). ``--duration`` overrides every scenario's length (tests). The
 turbulence seed is 0 (``--seed``).
+
+``--seeds N``: the issue's turbulent targets over seeds ``0..N-1`` (ours,
+realistic actuators, moderate turbulence): ``hold`` (max < 2 m) and
+``descent-2.7`` (mean < 0.5 m, max < 3 m), each with the Dryden filters
+starting at rest (the scenarios' default, as the thesis' Simulink blocks) and
+stationary (the aircraft engaged inside a gust). Prints the passes, the worst
+and median figures, and the seeds that fail.
 """
 
 from __future__ import annotations
@@ -46,6 +54,70 @@ KEYS = ("max_alt_error_m", "mean_abs_alt_error_m", "rms_alt_error_m", "max_path_
         "settling_time_s", "limit_violations", "max_thrust_N", "final_alt_m", "duration_s",
         "saturated_fraction", "max_surface_deg")
 DEPARTED_M = 1000.0
+# the issue's turbulent targets: (scenario, max alt error m, mean abs alt error m)
+TARGETS = (("hold", 2.0, None), ("descent-2.7", 3.0, 0.5))
+STARTS = ("rest", "stationary")
+
+
+def fly_seed(case: tuple[str, str, int]) -> dict:
+    from flightsw.scenario import fly, load_scenario
+
+    name, start, seed = case
+    scn = load_scenario(name)
+    m = fly(scn, arch="lq-alloc", actuators="realistic", turbulence="moderate", seed=seed,
+            record=False, turbulence_start=start)["metrics"]
+    return {"scenario": name, "start": start, "seed": seed,
+            "flown_s": m["duration_s"], "planned_s": scn.duration_s,
+            **{k: m[k] for k in ("max_alt_error_m", "mean_abs_alt_error_m",
+                                 "limit_violations", "max_flap_from_trim_deg")}}
+
+
+def sweep(n: int, jobs: int) -> list[dict]:
+    """Per scenario and start: passes of the targets over seeds 0..n-1."""
+    cases = [(name, start, seed) for name, _, _ in TARGETS for start in STARTS
+             for seed in range(n)]
+    if jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(jobs) as pool:
+            flights = list(pool.map(fly_seed, cases))
+    else:
+        flights = [fly_seed(c) for c in cases]
+    out = []
+    for name, max_t, mean_t in TARGETS:
+        for start in STARTS:
+            fs = [f for f in flights if f["scenario"] == name and f["start"] == start]
+            fail = []
+            for f in fs:
+                ok = (f["flown_s"] >= f["planned_s"] - 0.015 and f["limit_violations"] == 0
+                      and f["max_alt_error_m"] < max_t
+                      and (mean_t is None or f["mean_abs_alt_error_m"] < mean_t))
+                if not ok:
+                    fail.append(f["seed"])
+            done = [f for f in fs if f["flown_s"] >= f["planned_s"] - 0.015
+                    and f["max_alt_error_m"] < DEPARTED_M]
+            mx = sorted(f["max_alt_error_m"] for f in done)
+            mn = sorted(f["mean_abs_alt_error_m"] for f in done)
+            out.append({"scenario": name, "start": start, "seeds": len(fs),
+                        "passed": len(fs) - len(fail), "failed_seeds": fail,
+                        "departed": len(fs) - len(done),
+                        "worst_max_m": mx[-1] if mx else None,
+                        "median_max_m": mx[len(mx) // 2] if mx else None,
+                        "worst_mean_m": mn[-1] if mn else None,
+                        "target": f"max < {max_t} m" + (f", mean < {mean_t} m" if mean_t else ""),
+                        "flights": fs})
+    return out
+
+
+def sweep_table(rows: list[dict]) -> str:
+    out = ["| scenario | turbulence start | target | passed | departed | worst max m "
+           "| median max m | worst mean m | failing seeds |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {r['scenario']} | {r['start']} | {r['target']} | {r['passed']}/"
+                   f"{r['seeds']} | {r['departed']} | {_num(r['worst_max_m'])} | "
+                   f"{_num(r['median_max_m'])} | {_num(r['worst_mean_m'])} | "
+                   f"{', '.join(map(str, r['failed_seeds'])) or '-'} |")
+    return "\n".join(out)
 
 
 def fly_case(case: tuple[str, str, str, str], duration: float | None = None,
@@ -118,7 +190,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--scenario", nargs="+", default=list(SCENARIOS))
     ap.add_argument("--arch", nargs="+", default=list(ARCHS))
+    ap.add_argument("--seeds", type=int, default=None, metavar="N",
+                    help="the turbulent targets over seeds 0..N-1 (both turbulence starts)")
     a = ap.parse_args(argv)
+    if a.seeds is not None:
+        w0 = time.perf_counter()
+        rows = sweep(a.seeds, a.jobs)
+        wall = time.perf_counter() - w0
+        if a.json:
+            print(json.dumps({"sweep": rows, "wall_s": wall}, indent=1))
+        else:
+            print(sweep_table(rows))
+            print(f"\n{sum(r['seeds'] for r in rows)} flights; {wall:.0f} s wall")
+        return 0
     if a.quick:
         cases = list(QUICK)
     else:

@@ -70,3 +70,28 @@ def test_sitl_realtime_json_keys(capsys):
         assert k in r
     assert set(r["jitter_us"]) == {"p50", "p99", "max"}
     assert r["ticks"] > 0
+
+
+def test_seed_sweep_counts_passes_departures_and_targets(monkeypatch):
+    mod = _load("scenarios")
+
+    def fake(case):
+        name, start, seed = case
+        planned = 60.0 if name == "hold" else 170.0
+        # seed 0 passes, 1 misses the max target, 2 departs (stopped early)
+        mx = {0: 1.5, 1: 2.5, 2: 40.0}[seed]
+        return {"scenario": name, "start": start, "seed": seed,
+                "flown_s": planned if seed != 2 else 5.0, "planned_s": planned,
+                "max_alt_error_m": mx, "mean_abs_alt_error_m": 0.4,
+                "limit_violations": 0, "max_flap_from_trim_deg": 0.0}
+
+    monkeypatch.setattr(mod, "fly_seed", fake)
+    rows = mod.sweep(3, 1)
+    assert len(rows) == len(mod.TARGETS) * len(mod.STARTS)
+    hold = [r for r in rows if r["scenario"] == "hold"][0]
+    assert hold["passed"] == 1 and hold["failed_seeds"] == [1, 2] and hold["departed"] == 1
+    assert hold["worst_max_m"] == 2.5  # of the flights flown to the end
+    desc = [r for r in rows if r["scenario"] == "descent-2.7"][0]
+    assert desc["passed"] == 2 and desc["failed_seeds"] == [2]  # 2.5 m < 3 m
+    md = mod.sweep_table(rows)
+    assert md.count("\n") == len(rows) + 1 and "| hold | rest |" in md
