@@ -111,7 +111,7 @@ def sweep(n: int, jobs: int) -> list[dict]:
 
 def sweep_table(rows: list[dict]) -> str:
     out = ["| scenario | turbulence start | target | passed | departed | worst max m "
-           "| median max m | worst mean m | failing seeds |", "|---|---|---|---|---|---|---|---|---|"]
+           "| median max m | worst mean m | failing seeds |", "|---" * 9 + "|"]
     for r in rows:
         out.append(f"| {r['scenario']} | {r['start']} | {r['target']} | {r['passed']}/"
                    f"{r['seeds']} | {r['departed']} | {_num(r['worst_max_m'])} | "
