@@ -279,3 +279,41 @@ STATE12 = ("Xn", "Ye", "Ze", "U", "V", "W", "phi", "theta", "psi", "P", "Q", "R"
 
 def closed_loop_eigenvalues(model: DesignModel, K: np.ndarray) -> np.ndarray:
     return np.linalg.eigvals(model.A - model.B @ K)
+
+
+def pinv_closed_loop(model: DesignModel, K: np.ndarray, B_act: np.ndarray, dt: float,
+                     servo: tuple[float, float] | None = None) -> np.ndarray:
+    """Sampled-data closed loop of the thesis' force LQ allocated by ``pinv(B_act)``.
+
+    The force design ``tau = -K x`` (12 or more design states, 6 forces) is
+    turned into four actuator commands ``u = pinv(B_act) tau`` (5.9), which
+    produce the forces ``B_act u``: on the airframe the loop is
+    ``A - B_f (B_act pinv(B_act)) K``, the design's ``A - B_f K`` seen through
+    the projection onto the four-dimensional range of ``B_act``. With
+    ``servo = (wn, zeta)`` the three surfaces follow their commands through
+    second-order servos (the throttle stays instant: the engine lag is slow
+    against everything here). Returns the discrete closed-loop matrix (zero-order
+    hold at ``dt``), whose eigenvalues ``z`` give continuous rates ``log(z) / dt``.
+    """
+    A, Bf = model.A, model.B
+    n = A.shape[0]
+    Bp = np.linalg.pinv(B_act)
+    if servo is None:
+        Ad, Bd = zoh(A, Bf @ B_act, dt)
+        return Ad - Bd @ (Bp @ K)
+    wn, zeta = servo
+    N = n + 6  # plus servo position and rate of rudder, eL, eR
+    Ac = np.zeros((N, N))
+    Bc = np.zeros((N, 4))
+    Ac[:n, :n] = A
+    Ac[:n, n:n + 3] = Bf @ B_act[:, :3]
+    Bc[:n, 3] = Bf @ B_act[:, 3]
+    for j in range(3):
+        Ac[n + j, n + 3 + j] = 1.0
+        Ac[n + 3 + j, n + j] = -wn * wn
+        Ac[n + 3 + j, n + 3 + j] = -2.0 * zeta * wn
+        Bc[n + 3 + j, j] = wn * wn
+    Ad, Bd = zoh(Ac, Bc, dt)
+    Kx = np.zeros((4, N))
+    Kx[:, :n] = Bp @ K
+    return Ad - Bd @ Kx

@@ -5,6 +5,7 @@ from ``python benchmarks/scenarios.py --seeds``); the scenarios start the
 Dryden filters at rest, as the thesis' Simulink blocks did.
 """
 
+import numpy as np
 import pytest
 
 from flightsw.scenario import fly, load_scenario
@@ -101,6 +102,21 @@ def test_thesis_pseudo_inverse_settles_to_another_equilibrium():
     m = fly(load_scenario("hold"), arch="thesis-pinv", actuators="instant",
             duration_s=60.0)["metrics"]
     assert 2.0 < abs(m["steady_alt_error_m"]) < 20.0
+
+
+def test_thesis_pseudo_inverse_settles_more_slowly_than_force_input():
+    # 6.2.1 / Fig 6.7: the allocated controller takes about 30 s to settle,
+    # the force-input one (Fig 6.1) a few seconds
+    def settle(arch):
+        log = fly(load_scenario("hold"), arch=arch, actuators="instant",
+                  duration_s=60.0)["log"]
+        e = -(log["x"][:, 2] - log["ref"][:, 2])
+        final = e[-1000:].mean()
+        out = np.flatnonzero(np.abs(e - final) > 0.1 * abs(final))
+        return log["t"][out[-1]]
+
+    t_force, t_pinv = settle("thesis-force"), settle("thesis-pinv")
+    assert t_pinv > 2.0 * t_force and t_force < 6.0
 
 
 def test_online_redesign_during_the_descent_keeps_the_target():
