@@ -44,8 +44,9 @@ class Scenario:
     settle_band_deg: float
     steady_window_s: float
     thesis: dict = field(default_factory=dict)
-    # how the Dryden filters start (sim.model.TURBULENCE_STARTS)
-    turbulence_start: str = "stationary"
+    # how the Dryden filters start (sim.model.TURBULENCE_STARTS): at rest, as
+    # the thesis' Simulink blocks, unless the scenario says otherwise
+    turbulence_start: str = "rest"
 
 
 def scenario_names() -> list[str]:
@@ -77,7 +78,7 @@ def load_scenario(name_or_path: str) -> Scenario:
         settle_band_deg=met.float("settle_band_deg", 1.0, positive=True),
         steady_window_s=met.float("steady_window_s", 10.0, positive=True),
         thesis=dict(root.data.get("thesis", {}) or {}),
-        turbulence_start=root.str("turbulence_start", "stationary", choices=TURBULENCE_STARTS),
+        turbulence_start=root.str("turbulence_start", "rest", choices=TURBULENCE_STARTS),
     )
 
 

@@ -111,6 +111,10 @@ class AllocationConfig:
         Preferred command in the virtual space (default operating point).
     tolerance : float
         Relative tolerance on unmet demand for ``STATUS_OK``.
+    unmet_threshold : float
+        For the controller's anti-windup: demand counts as unmet on an axis
+        when more than this fraction of its typical magnitude (``1 / W_v``)
+        is left over.
     source : str
         File the config came from.
     """
@@ -130,6 +134,7 @@ class AllocationConfig:
     u_pref: np.ndarray
     tolerance: float
     source: str = "<memory>"
+    unmet_threshold: float = 0.01
 
     @property
     def n_inputs(self) -> int:
@@ -264,6 +269,7 @@ def load_allocation_config(name_or_path: str | Path = "allocation",
         u_pref=u_pref,
         tolerance=sol.float("tolerance", 1e-6, positive=True),
         source=str(path),
+        unmet_threshold=root.float("unmet_threshold", 0.01, positive=True),
     )
 
 
@@ -624,7 +630,8 @@ class _AllocatorBase:
 
     # -- helpers
 
-    def _prepare(self, demand: np.ndarray, u_prev: np.ndarray, dt: float) -> bool:
+    def _prepare(self, demand: np.ndarray, u_prev: np.ndarray, dt: float,
+                 space: str | None = None) -> bool:
         """Box and virtual demand; False if the input is non-finite (then hold)."""
         cfg, res = self.config, self.result
         up = self._uprev
@@ -635,10 +642,11 @@ class _AllocatorBase:
         ok = math.isfinite(dt) and dt >= 0.0
         _box(up, dt if ok else 0.0, cfg.pos_min, cfg.pos_max, cfg.rate,
              res.lo, res.hi, self._from_rate)
-        expected = self.m if self.demand_space == "virtual" else self.n
+        space = self.demand_space if space is None else space
+        expected = self.m if space == "virtual" else self.n
         if not ok or demand.shape != (expected,) or not _all_finite(demand):
             return False
-        if self.demand_space == "virtual":
+        if space == "virtual":
             self._tau[:] = demand
         else:
             np.dot(self.B, demand, out=self._tau)
@@ -782,7 +790,6 @@ class ConstrainedAllocator(_AllocatorBase):
         AllocationResult
             The allocator's reused result object.
         """
-        cfg, res = self.config, self.result
         if not self._prepare(demand, u_prev, dt):
             return self._hold()
         if self.demand_space == "actuator":
@@ -790,6 +797,25 @@ class ConstrainedAllocator(_AllocatorBase):
             pref = self._pref_du
         else:
             pref = self._u_pref
+        return self._solve(pref)
+
+    def allocate_effect(self, tau: np.ndarray, pref: np.ndarray, u_prev: np.ndarray,
+                        dt: float) -> AllocationResult:
+        """Allocate the effect ``tau`` (m,) about ``u0``, preferring the command ``pref`` (n,).
+
+        The actuator-space solve with its two ingredients given separately:
+        for an effector linearised about its last command rather than about
+        the position it should return to (the flap as a secondary pitch
+        effector, ``flightsw.control.controller``), ``u0`` and ``pref`` differ.
+        Non-finite input holds the last command, as :meth:`allocate`.
+        """
+        if (not self._prepare(tau, u_prev, dt, "virtual") or pref.shape != (self.n,)
+                or not _all_finite(pref)):
+            return self._hold()
+        return self._solve(pref)
+
+    def _solve(self, pref: np.ndarray) -> AllocationResult:
+        cfg, res = self.config, self.result
         self._x[:] = self._uprev  # warm start: the last command, working set from last tick
         it = _allocate_wls(self.B, self._Bu0, self._tau, cfg.axis_weight, self._row_level,
                            self._n_levels, self._Wu2, pref, cfg.regularization,

@@ -16,6 +16,7 @@ import numpy as np
 
 from flightsw.control.controller import FlightController
 from flightsw.control.schedule import GainSchedule
+from sim.config import ConfigError
 from sim.engine import engine_params, max_thrust
 from sim.state import NAV_ALPHA, NAV_ALT, NAV_BETA, NAV_MACH, NAV_T, NAV_VT, NAV_X
 
@@ -43,6 +44,11 @@ def _allocation_variant(sched: GainSchedule) -> str | None:
 
     name = sched.meta.get("weights")
     return None if name is None else load_weights(name).allocation_variant
+
+
+#: the allocator inputs the controller knows, in the order it fills them
+BASE_INPUTS = ("rudder", "elevon_left", "elevon_right", "throttle")
+FLAP_INPUTS = BASE_INPUTS + ("flap",)
 
 
 class ControlChain:
@@ -75,8 +81,14 @@ class ControlChain:
         if self.arch == "lq-alloc":
             variant = _allocation_variant(sched)
             acfg = load_allocation_config(variant=variant)
-            if acfg.n_inputs == 5:
+            if acfg.inputs == FLAP_INPUTS:
                 b0 = np.column_stack([b0, sched.B_flap[0, 0]])
+            elif acfg.inputs != BASE_INPUTS:
+                key = "inputs" if variant is None else f"variants.{variant}.inputs"
+                raise ConfigError(acfg.source, key,
+                                  f"the controller allocates {list(BASE_INPUTS)} or, with the "
+                                  f"flap as secondary pitch effector, {list(FLAP_INPUTS)}; "
+                                  f"got {list(acfg.inputs)}")
             alloc = ConstrainedAllocator(b0, acfg, demand_space="actuator")
         elif self.arch == "thesis-pinv":
             # the thesis allocates the total demand: u = pinv(B) tau (5.9)

@@ -17,19 +17,33 @@ One class serves the three architectures of issue 4:
     control-effectiveness matrix, with the engine lag as a design state and
     integral action on altitude and cross-track; the limit-aware
     allocator turns ``u_trim + du`` into commands inside position and rate
-    limits, and integrators stop while it saturates (anti-windup).
+    limits, and each integrator stops while its channel's demand is unmet
+    (anti-windup).
 
     With a five-input allocator (rudder, elevons, throttle, flap: the
     ``flap-secondary`` variant of ``config/control/allocation.yaml``) the split
     flap is a secondary pitch effector about its scheduled trim: the allocator
     moves it only when the elevons' box binds. The LQ still sees four inputs:
-    its elevon commands are *virtual*, the real elevon plus the flap's
-    deflection from trim converted to the symmetric elevon that gives the same
-    pitch moment (``B_flap[M] / (B_eL[M] + B_eR[M])``). The virtual commands are
+    its elevon commands are *virtual*, the real elevon plus the symmetric
+    elevon that gives the pitch moment the flap adds over its trim. The flap's
+    moment curve is far from linear (its slope at 30 deg is about 60 % of that
+    at the 5 deg trim), so both the allocator and this conversion use the
+    scheduled load curve ``D_flap``: each tick the flap's column is the curve's
+    slope at the last flap command and its operating point is shifted so that
+    the linear model passes through the curve there (while the preferred flap
+    stays the trim), and the virtual elevon carries the curve's moment at the
+    new command, ``(D_M(f) - D_M(f_trim)) / (B_eL[M] + B_eR[M])``. The virtual commands are
     what the command-rate and servo states of the design carry (the flap has
     the elevons' servo), so the design's state stays consistent with the
-    pitch moment actually commanded. Anti-windup then holds the integrators
-    only when the allocator's top-priority demand is unmet.
+    pitch moment actually commanded.
+
+    Anti-windup (``lq-alloc``) is per channel: the altitude integrator holds
+    while the allocator leaves longitudinal demand (X, Z or M) unmet, the
+    cross-track integrator while lateral demand (Y, L or N) is unmet; "unmet"
+    is more than ``unmet_threshold`` of the axis' typical magnitude (the
+    allocator's axis weight, ``config/control/allocation.yaml``). A saturated
+    rudder does not stop the altitude integrator, and a flap that carries the
+    pitch moment but not all the lift does.
 
 With a disturbance model in the design (``gust_*`` states, weight sets with
 ``disturbance: dryden``) the measured gust is fed forward through its gain
@@ -59,13 +73,27 @@ from flightsw.control.schedule import GainSchedule
 G0 = 9.80665
 
 
-def _abs_max(x: np.ndarray) -> float:
-    m = 0.0
-    for v in x:
-        a = abs(v)
-        if a > m:
-            m = a
-    return m
+def _curve_at(curve: np.ndarray, grid: np.ndarray, f: float, value: np.ndarray,
+              slope: np.ndarray | None) -> None:
+    """Linear interpolation of a (nf, 6) curve on a uniform ``grid`` at ``f`` (clamped).
+
+    Fills ``value`` and, if given, ``slope`` (the segment's derivative); no allocation.
+    """
+    g0 = grid[0]
+    dg = grid[1] - grid[0]
+    n = grid.shape[0]
+    k = int((f - g0) / dg)
+    k = 0 if k < 0 else (n - 2 if k > n - 2 else k)
+    t = f - (g0 + k * dg)
+    if f < g0:
+        t = 0.0
+    elif f > grid[n - 1]:
+        t = dg
+    for r in range(6):
+        s = (curve[k + 1, r] - curve[k, r]) / dg
+        value[r] = curve[k, r] + s * t
+        if slope is not None:
+            slope[r] = s
 
 
 def _wrap(a: float) -> float:
@@ -121,7 +149,9 @@ class FlightController:
         self._thr_ff = 0.0
         self._u4 = np.zeros(4)
         self._u4t = np.zeros(4)
-        self.saturated = False
+        self.saturated = False  # some demand unmet (lq-alloc) / an input bound binds (pinv)
+        self.hold_lon = False  # anti-windup: longitudinal demand unmet, altitude integrator held
+        self.hold_lat = False  # lateral demand unmet, cross-track integrator held
         self.unmet = np.zeros(6)
         # flap as a secondary pitch effector (five-input allocator)
         self.flap_alloc = allocator is not None and allocator.n == 5
@@ -130,14 +160,26 @@ class FlightController:
             if names != ("rudder", "elevon_left", "elevon_right", "throttle", "flap"):
                 raise ValueError(f"a five-input allocation must be rudder, elevon_left, "
                                  f"elevon_right, throttle, flap; got {names}")
-            if schedule.B_flap.size == 0:
-                raise ValueError("the schedule has no flap effectiveness (B_flap): rebuild it")
-            self._top = np.array(allocator.config.priorities[0], dtype=np.int64)
-            self._tol = allocator.config.tolerance
-        self.b_flap = np.zeros(6)
+            if schedule.D_flap.size == 0:
+                raise ValueError("the schedule has no flap load curve (D_flap): rebuild it")
+        self.b_flap = np.zeros(6)  # the flap's column this tick (curve slope at its last command)
+        nf = schedule.flap_grid.size
+        self._fgrid = schedule.flap_grid
+        self._fcurve = np.zeros((nf, 6)) if nf else np.zeros((0, 6))
+        self._d_prev = np.zeros(6)
+        self._d_trim = np.zeros(6)
+        self._d_cmd = np.zeros(6)
+        self._tau5 = np.zeros(6)
+        self._pref5 = np.zeros(5)
+        if allocator is not None:
+            cfg = allocator.config
+            self._lon = np.array([cfg.axes.index(a) for a in ("X", "Z", "M") if a in cfg.axes],
+                                 dtype=np.int64)
+            self._lat = np.array([cfg.axes.index(a) for a in ("Y", "L", "N") if a in cfg.axes],
+                                 dtype=np.int64)
+            self._axis_w = cfg.axis_weight * (1.0 / cfg.unmet_threshold)
         self._B5 = np.zeros((6, 5))
         self._u5t = np.zeros(5)
-        self._du5 = np.zeros(5)
         self._u5 = np.zeros(5)  # allocator's last real command: rudder, eL, eR, throttle, flap
         self._v_cmd = np.zeros(3)  # virtual rudder, eL, eR commands (the servo model's input)
         self.flap_equiv = 0.0  # virtual symmetric elevon the flap adds this tick, rad
@@ -212,7 +254,7 @@ class FlightController:
         if not self.redesigned:
             self.K[:] = self._Ks
         if self.flap_alloc:
-            self.s.lookup_flap(alt, mach, self.b_flap)
+            self.s.lookup_flap_curve(alt, mach, self._fcurve)
         e = self.e
         psi_r = x_ref[8]
         c = math.cos(psi_r)
@@ -286,6 +328,7 @@ class FlightController:
                 out += self.tau_trim
             result = out
             self.saturated = False
+            self.hold_lon = self.hold_lat = False
         elif self.arch == "thesis-pinv":
             if self.trim_ff:
                 out += self.tau_trim
@@ -320,13 +363,12 @@ class FlightController:
             self.thr_est += (self.u_cmd[4] - self.thr_est) * (1.0 - math.exp(-dt / self.tau_e))
         else:
             self.thr_est = self.u_cmd[4]
-        # integral action with conditional integration (anti-windup): hold the
-        # integrators while the allocator saturates
-        if not self.saturated:
-            if self._int_rows[0] >= 0:
-                self._integrate(self._int_rows[0], -e[2], dt)
-            if self._int_rows[1] >= 0:
-                self._integrate(self._int_rows[1], e[1], dt)
+        # integral action with conditional integration (anti-windup): hold an
+        # integrator while its channel's demand is not delivered
+        if self._int_rows[0] >= 0 and not self.hold_lon:
+            self._integrate(self._int_rows[0], -e[2], dt)
+        if self._int_rows[1] >= 0 and not self.hold_lat:
+            self._integrate(self._int_rows[1], e[1], dt)
         return result
 
     def _servo_step(self, dt: float) -> None:
@@ -358,11 +400,33 @@ class FlightController:
         self._u4[:] = a.u
         self._v_cmd[:] = a.u[0:3]
         self.unmet[:] = a.unmet
-        self.saturated = bool(a.saturated.any())
+        if self.arch == "thesis-pinv":
+            # six demands from four inputs: something is always unmet; the
+            # thesis' loop counts as saturated when a bound binds
+            self.saturated = self.hold_lon = self.hold_lat = bool(a.saturated.any())
+        else:
+            self._unmet_flags(a.unmet)
+
+    def _unmet_flags(self, unmet: np.ndarray) -> None:
+        w = self._axis_w
+        lon = False
+        for i in self._lon:
+            if abs(unmet[i]) * w[i] > 1.0:
+                lon = True
+        lat = False
+        for i in self._lat:
+            if abs(unmet[i]) * w[i] > 1.0:
+                lat = True
+        self.hold_lon = lon
+        self.hold_lat = lat
+        self.saturated = lon or lat
 
     def _allocate_flap(self, dt: float) -> None:
         """Five-input allocation: the flap picks up the pitch moment the elevons cannot."""
         B, ut, bf = self._B5, self.u_trim, self.b_flap
+        f_trim, f_prev = ut[3], self._u5[4]
+        _curve_at(self._fcurve, self._fgrid, f_trim, self._d_trim, None)
+        _curve_at(self._fcurve, self._fgrid, f_prev, self._d_prev, bf)
         B[:, 0:4] = self.B_act
         B[:, 4] = bf
         al = self.allocator
@@ -370,18 +434,31 @@ class FlightController:
         u0 = self._u5t
         u0[0:3] = ut[0:3]
         u0[3] = ut[4]
-        u0[4] = ut[3]
+        # the flap's linear model through its real curve at the last command:
+        # B_f (f - u0_f) = D(f_prev) - D(f_trim) + B_f (f - f_prev) in pitch
+        s_m = bf[4]
+        shift = (self._d_prev[4] - self._d_trim[4]) / s_m if abs(s_m) > 1e-9 else 0.0
+        u0[4] = f_prev - shift
         al.set_operating_point(u0)
-        self._du5[0:4] = self.du  # the LQ asks nothing of the flap: it prefers its trim
-        a = al.allocate(self._du5, self._u5, dt)
+        # the LQ's demand is the effect of its four (virtual) inputs; it asks
+        # nothing of the flap, which prefers its trim
+        np.dot(self.B_act, self.du, out=self._tau5)
+        p = self._pref5
+        p[0:3] = ut[0:3]
+        p[0:3] += self.du[0:3]
+        p[3] = ut[4] + self.du[3]
+        p[4] = f_trim
+        a = al.allocate_effect(self._tau5, p, self._u5, dt)
         u = a.u
         self._u5[:] = u
         self.u_cmd[0:3] = u[0:3]
         self.u_cmd[3] = u[4]
         self.u_cmd[4] = u[3]
-        # the virtual elevons the LQ commanded in effect: real plus flap equivalent
+        # the virtual elevons the LQ commanded in effect: real plus the
+        # symmetric elevon of the flap's real moment over its trim
+        _curve_at(self._fcurve, self._fgrid, u[4], self._d_cmd, None)
         m_el = self.B_act[4, 1] + self.B_act[4, 2]
-        fe = bf[4] * (u[4] - ut[3]) / m_el if m_el != 0.0 else 0.0
+        fe = (self._d_cmd[4] - self._d_trim[4]) / m_el if m_el != 0.0 else 0.0
         self.flap_equiv = fe
         self._u4[0] = u[0]
         self._u4[1] = u[1] + fe
@@ -389,9 +466,4 @@ class FlightController:
         self._u4[3] = u[3]
         self._v_cmd[:] = self._u4[0:3]
         self.unmet[:] = a.unmet
-        tol = self._tol * (1.0 + _abs_max(a.tau))
-        sat = False
-        for i in self._top:
-            if abs(a.unmet[i]) > tol:
-                sat = True
-        self.saturated = sat
+        self._unmet_flags(a.unmet)

@@ -35,8 +35,11 @@ class GainSchedule:
     ``K[i, j]`` is the gain at ``alts[i]``, ``machs[j]``; ``x_trim`` (12,),
     ``u_trim`` (5: rudder, eL, eR, flap, throttle), ``tau_trim`` (6: the body
     forces and moments the controls and engine supply at trim), ``B_act``
-    (6x4, SI), ``B_flap`` (6, per rad: the flap's column, for an allocation
-    that uses it as a secondary effector) and the trim airspeed.
+    (6x4, SI), ``B_flap`` (6, per rad: the flap's column at the trim),
+    ``D_flap`` (``flap_grid`` x 6: the loads the flap adds at each deflection
+    of ``flap_grid`` (rad) over flap zero, at the trim state: its real,
+    nonlinear effect, for an allocation that uses it as a secondary pitch
+    effector) and the trim airspeed.
     """
 
     arch: str
@@ -54,6 +57,9 @@ class GainSchedule:
     max_cl_real: np.ndarray = field(default_factory=lambda: np.zeros(0))
     meta: dict = field(default_factory=dict)
     B_flap: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    flap_grid: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    D_flap: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    _scratch: dict = field(default_factory=dict, repr=False, compare=False)
 
     # ------------------------------------------------------------------ lookup
     def _weights(self, alt: float, mach: float):
@@ -62,27 +68,38 @@ class GainSchedule:
         return i, j, fa, fm
 
     def lookup(self, alt: float, mach: float, K_out, x_out, u_out, tau_out, bact_out) -> None:
-        """Bilinear interpolation of every scheduled quantity into the outputs."""
+        """Bilinear interpolation of every scheduled quantity into the outputs.
+
+        Per tick: the products go through scratch arrays kept per shape, so
+        nothing is allocated after the first call.
+        """
         i, j, fa, fm = self._weights(alt, mach)
-        w00 = (1 - fa) * (1 - fm)
-        w01 = (1 - fa) * fm
-        w10 = fa * (1 - fm)
-        w11 = fa * fm
         for arr, out in ((self.K, K_out), (self.x_trim, x_out), (self.u_trim, u_out),
                          (self.tau_trim, tau_out), (self.B_act, bact_out)):
-            np.multiply(arr[i, j], w00, out=out)
-            out += w01 * arr[i, j + 1]
-            out += w10 * arr[i + 1, j]
-            out += w11 * arr[i + 1, j + 1]
+            self._blend(arr, i, j, fa, fm, out)
 
     def lookup_flap(self, alt: float, mach: float, out: np.ndarray) -> None:
         """Bilinear interpolation of the flap's effectiveness column (6,) into ``out``."""
         i, j, fa, fm = self._weights(alt, mach)
-        b = self.B_flap
-        np.multiply(b[i, j], (1 - fa) * (1 - fm), out=out)
-        out += (1 - fa) * fm * b[i, j + 1]
-        out += fa * (1 - fm) * b[i + 1, j]
-        out += fa * fm * b[i + 1, j + 1]
+        self._blend(self.B_flap, i, j, fa, fm, out)
+
+    def lookup_flap_curve(self, alt: float, mach: float, out: np.ndarray) -> None:
+        """Bilinear interpolation of the flap's load curve ``D_flap`` (nf, 6) into ``out``."""
+        i, j, fa, fm = self._weights(alt, mach)
+        self._blend(self.D_flap, i, j, fa, fm, out)
+
+    def _blend(self, arr: np.ndarray, i: int, j: int, fa: float, fm: float,
+               out: np.ndarray) -> None:
+        tmp = self._scratch.get(out.shape)
+        if tmp is None:
+            tmp = self._scratch[out.shape] = np.empty(out.shape)
+        np.multiply(arr[i, j], (1 - fa) * (1 - fm), out=out)
+        np.multiply(arr[i, j + 1], (1 - fa) * fm, out=tmp)
+        out += tmp
+        np.multiply(arr[i + 1, j], fa * (1 - fm), out=tmp)
+        out += tmp
+        np.multiply(arr[i + 1, j + 1], fa * fm, out=tmp)
+        out += tmp
 
     # ------------------------------------------------------------------ storage
     def save(self, path: str | Path) -> None:
@@ -94,6 +111,7 @@ class GainSchedule:
             B_act=self.B_act, vt=self.vt, states=np.array(self.states),
             inputs=np.array(self.inputs), integrators=np.array(self.integrators, dtype=str),
             max_cl_real=self.max_cl_real, meta=json.dumps(self.meta), B_flap=self.B_flap,
+            flap_grid=self.flap_grid, D_flap=self.D_flap,
         )
 
     @classmethod
@@ -109,6 +127,8 @@ class GainSchedule:
                 integrators=tuple(str(s) for s in z["integrators"]),
                 max_cl_real=z["max_cl_real"], meta=json.loads(str(z["meta"])),
                 B_flap=z["B_flap"] if "B_flap" in z.files else np.zeros(0),
+                flap_grid=z["flap_grid"] if "flap_grid" in z.files else np.zeros(0),
+                D_flap=z["D_flap"] if "D_flap" in z.files else np.zeros(0),
             )
 
 
@@ -231,8 +251,8 @@ _H_FLAP = 1e-2 * np.pi / 180.0
 def flap_effectiveness(airframe, trim) -> np.ndarray:
     """``d loads / d flap`` (6, SI per rad) at a trim: the flap's column of (5.13).
 
-    Central differences on the simulator's loads, one-sided (upward) when the
-    trim flap sits at its lower limit (the thesis' flap-zero trims).
+    Central differences on the simulator's loads, one-sided (inward) when the
+    trim flap sits at a limit (at the lower one for the thesis' flap-zero trims).
     """
     from sim.model import plant_of
 
@@ -240,6 +260,7 @@ def flap_effectiveness(airframe, trim) -> np.ndarray:
     x0 = np.asarray(trim.x0, float)
     surf = np.asarray(trim.u0[:4], float)
     lo = airframe.actuators.flap_min_rad
+    hi = airframe.actuators.flap_max_rad
 
     def loads(f: float) -> np.ndarray:
         s = surf.copy()
@@ -249,7 +270,34 @@ def flap_effectiveness(airframe, trim) -> np.ndarray:
     f0 = surf[3]
     if f0 - _H_FLAP < lo:
         return (loads(f0 + _H_FLAP) - loads(f0)) / _H_FLAP
+    if f0 + _H_FLAP > hi:
+        return (loads(f0) - loads(f0 - _H_FLAP)) / _H_FLAP
     return (loads(f0 + _H_FLAP) - loads(f0 - _H_FLAP)) / (2.0 * _H_FLAP)
+
+
+#: flap deflections of the scheduled flap load curve, deg (the DATCOM deck has
+#: 1 2 5 10 ... 40; one degree resolves the model's interpolant between them)
+FLAP_CURVE_DEG = np.arange(0.0, 41.0, 1.0)
+
+
+def flap_load_curve(airframe, trim, grid_deg: np.ndarray = FLAP_CURVE_DEG) -> np.ndarray:
+    """Loads (X Y Z L M N) the flap adds at each deflection of ``grid_deg`` over flap 0.
+
+    At the trim state (its alpha, airspeed, elevons and thrust), from the
+    simulator's loads: the flap's real effect, which flattens from about
+    -0.006 dCM per degree near zero to about -0.0023 above 15 deg.
+    """
+    from sim.model import plant_of
+
+    plant = plant_of(airframe)
+    x0 = np.asarray(trim.x0, float)
+    surf = np.asarray(trim.u0[:4], float).copy()
+    rows = []
+    for f in np.asarray(grid_deg, float) * (np.pi / 180.0):
+        surf[3] = f
+        rows.append(np.asarray(plant.loads(x0, surf, trim.thrust)[0], float))
+    rows = np.array(rows)
+    return rows - rows[0]
 
 
 def trim_control_forces(airframe, trim) -> np.ndarray:
@@ -299,10 +347,10 @@ def build_schedule(airframe, arch: str, weights: DesignWeights, alts, machs,
         raise ValueError(f"unknown architecture {arch!r}; choose from {ARCHS}")
     alts = np.asarray(alts, float)
     machs = np.asarray(machs, float)
-    Ks, xs, us, taus, bs, vts, cl, bf = [], [], [], [], [], [], [], []
+    Ks, xs, us, taus, bs, vts, cl, bf, df = [], [], [], [], [], [], [], [], []
     model = None
     for alt in alts:
-        rowK, rowx, rowu, rowt, rowb, rowv, rowc, rowf = [], [], [], [], [], [], [], []
+        rowK, rowx, rowu, rowt, rowb, rowv, rowc, rowf, rowd = ([] for _ in range(9))
         for mach in machs:
             K, trim, lin, model = design_point(airframe, arch, weights, float(alt),
                                                float(mach), dt, actuators)
@@ -314,6 +362,7 @@ def build_schedule(airframe, arch: str, weights: DesignWeights, alts, machs,
             rowv.append(trim.tas)
             rowc.append(_stability_margin(model, K, dt))
             rowf.append(flap_effectiveness(airframe, trim))
+            rowd.append(flap_load_curve(airframe, trim))
         Ks.append(rowK)
         xs.append(rowx)
         us.append(rowu)
@@ -322,6 +371,7 @@ def build_schedule(airframe, arch: str, weights: DesignWeights, alts, machs,
         vts.append(rowv)
         cl.append(rowc)
         bf.append(rowf)
+        df.append(rowd)
     states = model.states
     if weights.command_rate_max is not None:
         states = states + tuple(f"cmd_{n}" for n in model.inputs)
@@ -332,5 +382,5 @@ def build_schedule(airframe, arch: str, weights: DesignWeights, alts, machs,
         max_cl_real=np.array(cl),
         meta={"airframe": airframe.name, "weights": weights.name, "dt": dt,
               "actuators": actuators},
-        B_flap=np.array(bf),
+        B_flap=np.array(bf), flap_grid=FLAP_CURVE_DEG * (np.pi / 180.0), D_flap=np.array(df),
     )

@@ -114,6 +114,12 @@ def _set(sec: Section, name: str) -> DesignWeights:
             raise ConfigError(sec.path, f"{sec.prefix}.allocation_variant",
                               "an allocation variant is for the actuator design model")
         variant = sec.str("allocation_variant")
+        ap = resolve_config("allocation", "control")
+        vs = load_yaml(ap).get("variants")
+        if not isinstance(vs, dict) or variant not in vs:
+            have = sorted(vs) if isinstance(vs, dict) else []
+            raise ConfigError(sec.path, f"{sec.prefix}.allocation_variant",
+                              f"no variant {variant!r} in {ap} (have {have})")
     return DesignWeights(name, model, state_max, inp, tuple(names), act_max, disturbance,
                          rate_max, flap_trim, variant)
 

@@ -61,6 +61,16 @@ def test_descent_2p7_mps_moderate_turbulence_mean_below_0p5m_max_below_3m(seed):
     assert m["limit_violations"] == 0
 
 
+def test_online_redesign_with_the_flap_in_turbulence_keeps_the_target():
+    # the re-design replaces the gain only; the flap's column still comes from
+    # the schedule, and the flap is used (the elevons' box binds) meanwhile
+    m = _fly("descent-2.7", turbulence="moderate", seed=0, resolve=True)
+    assert m["online_redesigns"] >= 1 and m["max_flap_from_trim_deg"] > 0.5
+    assert m["duration_s"] == pytest.approx(170.0)
+    assert m["mean_abs_alt_error_m"] < 0.5 and m["max_alt_error_m"] < 3.0
+    assert m["limit_violations"] == 0
+
+
 def test_hold_in_turbulence_uses_the_flap_only_as_a_secondary_effector():
     # the flap follows its scheduled pitch trim and leaves it only when the
     # elevons' box binds: in light turbulence (elevons well inside +-15 deg) never

@@ -50,8 +50,7 @@ def test_pseudo_inverse_makes_the_loop_unstable(level, which):
     assert lam[0].real > 0.1 and abs(lam[0].imag) < 1e-9  # a slow real divergence
     if which == "ours":
         # the mode is the lateral drift: cross-track position and side velocity
-        # (the side force Y is what the projection loses most: B pinv(B) keeps
-        # 0.59 of it, the most of any force after Z)
+        # (of the side force Y, B pinv(B) keeps 0.59)
         z, V = np.linalg.eig(M)
         v = np.abs(V[:, np.argmax(np.abs(z))])
         v /= v.max()
@@ -70,16 +69,26 @@ def test_with_the_servos_a_fast_roll_oscillation_diverges(level):
 
 
 @pytest.mark.slow
-def test_simulated_lateral_drift_grows_at_the_linear_rate(level):
-    # The calm hold is symmetric: only round-off excites the lateral mode, and
-    # it grows at the linear rate until it departs (at about 90 s).
-    from flightsw.scenario import fly, load_scenario
+def test_simulated_lateral_drift_grows_at_the_linear_rate(level, monkeypatch):
+    # The calm hold is symmetric, so only round-off excites the lateral mode
+    # (it departs near 90 s); here a 1 um cross-track offset at the start
+    # excites it on purpose, and the nonlinear simulation's drift grows at the
+    # linear rate.
+    import flightsw.scenario as scenario
 
+    start = scenario.start_state
+
+    def offset(af, sched, mission):
+        tr, xs = start(af, sched, mission)
+        xs[1] += 1e-6
+        return tr, xs
+
+    monkeypatch.setattr(scenario, "start_state", offset)
     _, K, lin, model = level
     rate = _rates(pinv_closed_loop(model, K, actuator_effectiveness(lin), DT))[0].real
-    x = fly(load_scenario("hold"), arch="thesis-pinv", actuators="instant",
-            duration_s=80.0)["log"]["x"]
+    x = scenario.fly(scenario.load_scenario("hold"), arch="thesis-pinv", actuators="instant",
+                     duration_s=40.0)["log"]["x"]
     ye = np.abs(x[:, 1])
-    measured = np.log(ye[7999] / ye[5999]) / 20.0
+    measured = np.log(ye[3999] / ye[2499]) / 15.0
     assert measured == pytest.approx(rate, rel=0.05)
-    assert ye[5999] < 0.01 < ye[7999]  # invisible for a minute, metres at 80 s
+    assert ye[3999] > 100.0 * ye[2499]
