@@ -4,9 +4,12 @@ Usage::
 
     python benchmarks/control_tick.py [--json] [--scenario descent-10] [--seconds 60]
                                       [--arch lq-alloc ...] [--repeat 2]
+                                      [--turbulence moderate] [--seed N]
 
 Inputs are realistic: a closed-loop flight of our architecture (``lq-alloc``,
-realistic servos, calm air) of the first ``--seconds`` of the scenario is
+realistic servos, calm air or ``--turbulence``; in moderate turbulence the
+elevons' box binds and the flap joins the allocation, the allocator's most
+expensive path) of the first ``--seconds`` of the scenario is
 recorded (the full nav vector every tick), then each architecture's chain
 (:class:`flightsw.control.chain.ControlChain`, built as the scenarios and the
 SITL tasks build it) is replayed open-loop over that nav at the recorded
@@ -45,15 +48,16 @@ def _chain(scn, arch: str):
     return af, ControlChain(af, sched, load_mission(scn.mission), trim_feedforward_for(arch))
 
 
-def record_nav(scn, seconds: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def record_nav(scn, seconds: float, turbulence: str = "none",
+               seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Fly ``lq-alloc`` closed loop (as flightsw.scenario.fly does); nav per tick."""
     from flightsw.scenario import start_state
     from sim.model import Simulator
 
     af, chain = _chain(scn, "lq-alloc")
     mission = chain.mission
-    sim = Simulator(af, dt=scn.dt, turbulence="none", seed=0, wind_ned=scn.wind_ned,
-                    actuator_mode="realistic")
+    sim = Simulator(af, dt=scn.dt, turbulence=turbulence, seed=seed, wind_ned=scn.wind_ned,
+                    actuator_mode="realistic", turbulence_start=scn.turbulence_start)
     tr, xs = start_state(af, chain.sched, mission)  # as fly() starts
     sim.reset(x0=xs, u0=tr.u0, thrust0=tr.thrust)
     chain.reset(np.asarray(tr.u0, float))
@@ -130,11 +134,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--arch", nargs="+", default=["lq-alloc", "thesis-force", "thesis-pinv"])
     ap.add_argument("--repeat", type=int, default=2, help="timed replays per architecture")
+    ap.add_argument("--turbulence", default="none", choices=("none", "light", "moderate",
+                                                             "severe"))
+    ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
     scn = load_scenario(a.scenario)
-    ts, navs, u0 = record_nav(scn, a.seconds)
+    ts, navs, u0 = record_nav(scn, a.seconds, a.turbulence, a.seed)
     res: dict = {"scenario": scn.name, "recorded_s": float(len(ts) * scn.dt),
-                 "archs": {}}
+                 "turbulence": a.turbulence, "archs": {}}
     for arch in a.arch:
         res["archs"][arch] = replay(scn, arch, ts, navs, u0, a.repeat)
     head = res["archs"].get("lq-alloc") or next(iter(res["archs"].values()))
@@ -144,7 +151,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(res, indent=1))
         return 0
     print(f"control tick (guide + compute + allocate), nav replayed from {res['recorded_s']:.0f} "
-          f"s of {scn.name} (lq-alloc closed loop), {a.repeat} timed replays")
+          f"s of {scn.name} (lq-alloc closed loop, turbulence {a.turbulence}), "
+          f"{a.repeat} timed replays")
     print(f"{'arch':14s} {'stage':9s} {'mean':>8s} {'p50':>8s} {'p99':>8s} {'max':>9s}  us")
     for arch, r in res["archs"].items():
         print(f"{arch:14s} {'tick':9s} {r['mean_us']:8.1f} {r['p50_us']:8.1f} "

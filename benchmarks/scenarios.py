@@ -4,7 +4,7 @@ Usage::
 
     python benchmarks/scenarios.py [--json] [--quick] [--jobs N] [--duration S]
                                    [--scenario NAME ...] [--arch A ...]
-    python benchmarks/scenarios.py --seeds N [--jobs N] [--json]
+    python benchmarks/scenarios.py --seeds N [--start rest|stationary ...] [--jobs N] [--json]
 
 Flies every scenario (``hold``, ``descent-10``, ``descent-2.7``, ``turn``) for
 every architecture (``thesis-force``, ``thesis-pinv``, ``lq-alloc``), actuator
@@ -72,9 +72,9 @@ def fly_seed(case: tuple[str, str, int]) -> dict:
                                  "limit_violations", "max_flap_from_trim_deg")}}
 
 
-def sweep(n: int, jobs: int) -> list[dict]:
+def sweep(n: int, jobs: int, starts: tuple[str, ...] = STARTS) -> list[dict]:
     """Per scenario and start: passes of the targets over seeds 0..n-1."""
-    cases = [(name, start, seed) for name, _, _ in TARGETS for start in STARTS
+    cases = [(name, start, seed) for name, _, _ in TARGETS for start in starts
              for seed in range(n)]
     if jobs > 1:
         from concurrent.futures import ProcessPoolExecutor
@@ -85,7 +85,7 @@ def sweep(n: int, jobs: int) -> list[dict]:
         flights = [fly_seed(c) for c in cases]
     out = []
     for name, max_t, mean_t in TARGETS:
-        for start in STARTS:
+        for start in starts:
             fs = [f for f in flights if f["scenario"] == name and f["start"] == start]
             fail = []
             for f in fs:
@@ -191,11 +191,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenario", nargs="+", default=list(SCENARIOS))
     ap.add_argument("--arch", nargs="+", default=list(ARCHS))
     ap.add_argument("--seeds", type=int, default=None, metavar="N",
-                    help="the turbulent targets over seeds 0..N-1 (both turbulence starts)")
+                    help="the turbulent targets over seeds 0..N-1")
+    ap.add_argument("--start", nargs="+", default=list(STARTS), choices=STARTS,
+                    help="turbulence starts for --seeds (default both)")
     a = ap.parse_args(argv)
     if a.seeds is not None:
         w0 = time.perf_counter()
-        rows = sweep(a.seeds, a.jobs)
+        rows = sweep(a.seeds, a.jobs, tuple(a.start))
         wall = time.perf_counter() - w0
         if a.json:
             print(json.dumps({"sweep": rows, "wall_s": wall}, indent=1))
