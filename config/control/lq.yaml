@@ -63,7 +63,11 @@ sets:
     max_thrust_state: 0.2
     integrators: {alt: 0.3, xtrack: 3.0}
     max_inputs: {rudder_deg: 10, elevon_deg: 5, throttle: 0.3}
-  # Ours for turbulence (docs/turbulence.md): the same Bryson maxima, plus
+  # Ours for turbulence (docs/turbulence.md): the Bryson maxima of `ours` but a
+  # three times tighter altitude (0.1 m: with the flap as secondary pitch
+  # effector there is the pitch authority for it; 0.3 m left the hold in
+  # moderate turbulence at 1.5 m median, 2.2 m worst over 100 seeds, 0.1 m gives
+  # 1.0 m and 1.24 m), plus
   # - the split flap as a scheduled pitch trim, so the elevon trims at 0 deg
   #   (with the flap at zero it trims near 9 deg, where DATCOM's elevon moment
   #   curve is about to flatten: only ~5 deg-equivalent of nose-down authority);
@@ -71,10 +75,11 @@ sets:
   #   measured gust (inertial minus air-data velocity) is fed forward;
   # - a command-rate design (frequency-shaped LQ): the elevon command rate is
   #   weighted, so gust and pitch-rate noise do not drive the 120 deg/s limit
-  #   (rate saturation of the unstable short-period loop is what departs).
+  #   (rate saturation of the unstable short-period loop is what departs);
+  # - the flap also as a secondary pitch effector (allocation variant).
   ours-gust:
     model: actuator
-    max_position_m: [3, 0.5, 0.3]
+    max_position_m: [3, 0.5, 0.1]
     max_velocity_mps: [1, 1, 1]
     max_euler_deg: [2, 2, 2]
     max_rates_deg_s: [5, 5, 5]
