@@ -417,3 +417,19 @@ def test_beyond_elevons_and_flap_the_unmet_pitch_is_the_remainder(cfg5):
     M = cfg5.axes.index("M")
     assert res.unmet[M] == pytest.approx(2 * 114.26 * 2.0, abs=1e-3)
     assert res.status == STATUS_UNMET and res.saturated[4]
+
+
+def test_allocate_effect_is_the_actuator_solve_with_its_parts_given(cfg5):
+    # allocate(du) prefers u0 + du and allocates B du; given those two
+    # explicitly, allocate_effect must return the same command, limits and all
+    a1, B5, u0 = _flap_alloc(cfg5)
+    a2, _, _ = _flap_alloc(cfg5)
+    for du_deg in ([1.0, -8.0, -6.0, 0.02, 0.0], [0.0, -21.0, -21.0, 0.0, 0.0],
+                   [5.0, 30.0, -30.0, 0.6, 0.0]):
+        du = np.array(du_deg) * np.array([DEG, DEG, DEG, 1.0, DEG])
+        r1 = a1.allocate(du, u0, 0.05)
+        r2 = a2.allocate_effect(B5 @ du, u0 + du, u0, 0.05)
+        np.testing.assert_allclose(r2.u, r1.u, atol=1e-12)
+        np.testing.assert_allclose(r2.unmet, r1.unmet, atol=1e-9)
+    r = a2.allocate_effect(B5 @ du, np.full(5, np.nan), u0, 0.05)
+    assert r.status == STATUS_REJECTED

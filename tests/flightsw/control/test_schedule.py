@@ -132,3 +132,29 @@ def test_flap_trim_centres_the_elevon(gust_sched):
     assert np.all(np.where(flap > 0, np.abs(el) < 1e-4, el <= 0.0)), (el, flap)
     assert np.all(flap >= 0) and np.all(flap <= af.actuators.flap_max_rad)
     assert np.any(flap > 0)
+
+
+def test_flap_load_curve_is_datcoms_split_flap_table():
+    # the flap's scheduled load curve at a design trim (4000 m, Mach 0.4: a
+    # node of DATCOM's flap deck) against the deck's dCL and dCM increments;
+    # lift within 1 % (body Z at 2 deg alpha), pitch within 3 % (the moment
+    # is taken about the c.g., the deck's about its reference point)
+    from flightsw.control.schedule import FLAP_CURVE_DEG, flap_load_curve
+    from sim.aero.buildup import default_table_path
+    from sim.config import load_airframe
+    from sim.trim import trim
+
+    af = load_airframe("default")
+    tr = trim(af, 4000.0, mach=0.4, flap=np.radians(5.0))
+    D = flap_load_curve(af, tr)
+    np.testing.assert_array_equal(D[0], 0.0)
+    with np.load(default_table_path()) as d:
+        names = list(d["sym_names"])
+        deck = d["flap"][:, list(d["flap_alt_m"]).index(4000.0), list(d["mach"]).index(0.4)]
+        defl = list(d["flap_defl_deg"])
+    qs = tr.qbar * af.ref.area_m2
+    for f in (2.0, 5.0, 10.0, 20.0, 40.0):
+        k, j = defl.index(f), int(np.flatnonzero(FLAP_CURVE_DEG == f)[0])
+        assert -D[j, 2] / qs == pytest.approx(deck[k, names.index("dCL")], rel=0.01)
+        cm = D[j, 4] / (qs * af.ref.pitch_moment_length_m)
+        assert cm == pytest.approx(deck[k, names.index("dCM")], rel=0.03)
