@@ -67,7 +67,7 @@ sets:
   # three times tighter altitude (0.1 m: with the flap as secondary pitch
   # effector there is the pitch authority for it; 0.3 m left the hold in
   # moderate turbulence at 1.5 m median, 2.2 m worst over 100 seeds, 0.1 m gives
-  # 1.0 m and 1.24 m), plus
+  # 0.9 m and 1.24 m), plus
   # - the split flap as a scheduled pitch trim, so the elevon trims at 0 deg
   #   (with the flap at zero it trims near 9 deg, where DATCOM's elevon moment
   #   curve is about to flatten: only ~5 deg-equivalent of nose-down authority);
