@@ -54,6 +54,16 @@ class DesignWeights:
         return np.concatenate(parts)
 
 
+def _actuator_option(sec: Section, model: str, key: str, what: str) -> bool:
+    """Whether ``key`` is set; a ConfigError if it is, outside the actuator design model."""
+    if not sec.has(key):
+        return False
+    if model != "actuator":
+        raise ConfigError(sec.path, f"{sec.prefix}.{key}",
+                          f"{what} needs the actuator design model")
+    return True
+
+
 def _set(sec: Section, name: str) -> DesignWeights:
     model = sec.str("model", choices=("force", "actuator"))
     pos = sec.vector("max_position_m", 3)
@@ -91,10 +101,7 @@ def _set(sec: Section, name: str) -> DesignWeights:
         raise ConfigError(sec.path, f"{sec.prefix}.disturbance",
                           "a disturbance model needs the actuator design model")
     rate_max = None
-    if sec.has("max_command_rate"):
-        if model != "actuator":
-            raise ConfigError(sec.path, f"{sec.prefix}.max_command_rate",
-                              "a command-rate design needs the actuator design model")
+    if _actuator_option(sec, model, "max_command_rate", "a command-rate design"):
         rs = sec.section("max_command_rate")
         rate_max = np.array([
             rs.float("rudder_deg_s", positive=True) * DEG,
@@ -103,16 +110,10 @@ def _set(sec: Section, name: str) -> DesignWeights:
             rs.float("throttle_per_s", positive=True),
         ])
     flap_trim = None
-    if sec.has("flap_trim_elevon_deg"):
-        if model != "actuator":
-            raise ConfigError(sec.path, f"{sec.prefix}.flap_trim_elevon_deg",
-                              "the flap trim is for the actuator design model")
+    if _actuator_option(sec, model, "flap_trim_elevon_deg", "the flap trim"):
         flap_trim = sec.float("flap_trim_elevon_deg") * DEG
     variant = None
-    if sec.has("allocation_variant"):
-        if model != "actuator":
-            raise ConfigError(sec.path, f"{sec.prefix}.allocation_variant",
-                              "an allocation variant is for the actuator design model")
+    if _actuator_option(sec, model, "allocation_variant", "an allocation variant"):
         variant = sec.str("allocation_variant")
         ap = resolve_config("allocation", "control")
         vs = load_yaml(ap).get("variants")
