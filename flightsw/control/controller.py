@@ -29,9 +29,10 @@ One class serves the three architectures of issue 4:
     moment curve is far from linear (its slope at 30 deg is about 60 % of that
     at the 5 deg trim), so both the allocator and this conversion use the
     scheduled load curve ``D_flap``: each tick the flap's column is the curve's
-    slope at the last flap command and its operating point is shifted so that
-    the linear model passes through the curve there (while the preferred flap
-    stays the trim), and the virtual elevon carries the curve's moment at the
+    slope at the last flap command, the demand is corrected by the tangent's
+    offset from the curve there (so the linear model is exact at the last
+    command on every axis; the flap's operating point and preferred position
+    stay its trim), and the virtual elevon carries the curve's moment at the
     new command, ``(D_M(f) - D_M(f_trim)) / (B_eL[M] + B_eR[M])``. The virtual commands are
     what the command-rate and servo states of the design carry (the flap has
     the elevons' servo), so the design's state stays consistent with the
@@ -434,15 +435,18 @@ class FlightController:
         u0 = self._u5t
         u0[0:3] = ut[0:3]
         u0[3] = ut[4]
-        # the flap's linear model through its real curve at the last command:
-        # B_f (f - u0_f) = D(f_prev) - D(f_trim) + B_f (f - f_prev) in pitch
-        s_m = bf[4]
-        shift = (self._d_prev[4] - self._d_trim[4]) / s_m if abs(s_m) > 1e-9 else 0.0
-        u0[4] = f_prev - shift
+        u0[4] = f_trim
         al.set_operating_point(u0)
         # the LQ's demand is the effect of its four (virtual) inputs; it asks
-        # nothing of the flap, which prefers its trim
-        np.dot(self.B_act, self.du, out=self._tau5)
+        # nothing of the flap, which prefers its trim. The flap's real effect
+        # near its last command is D(f_prev) - D(f_trim) + B_f (f - f_prev)
+        # = B_f (f - f_trim) + r: the allocator is given tau - r, so its model
+        # is exact at f_prev on every axis and its unmet is the real one
+        tau = self._tau5
+        np.dot(self.B_act, self.du, out=tau)
+        df = f_prev - f_trim
+        for r in range(6):
+            tau[r] -= self._d_prev[r] - self._d_trim[r] - bf[r] * df
         p = self._pref5
         p[0:3] = ut[0:3]
         p[0:3] += self.du[0:3]

@@ -117,7 +117,7 @@ def _set(sec: Section, name: str) -> DesignWeights:
         variant = sec.str("allocation_variant")
         ap = resolve_config("allocation", "control")
         vs = load_yaml(ap).get("variants")
-        if not isinstance(vs, dict) or variant not in vs:
+        if not isinstance(vs, dict) or not isinstance(vs.get(variant), dict):
             have = sorted(vs) if isinstance(vs, dict) else []
             raise ConfigError(sec.path, f"{sec.prefix}.allocation_variant",
                               f"no variant {variant!r} in {ap} (have {have})")
