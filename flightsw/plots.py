@@ -7,6 +7,14 @@ from pathlib import Path
 import numpy as np
 
 
+def _save(plt, fig, path: Path, title: str) -> str:
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return str(path)
+
+
 def plot_flight(log: dict, out_dir: str | Path, stem: str, title: str = "") -> list[str]:
     """Write the flight's figures as PNG into ``out_dir``; returns the file names."""
     import matplotlib
@@ -36,12 +44,7 @@ def plot_flight(log: dict, out_dir: str | Path, stem: str, title: str = "") -> l
     ax[3].plot(t, log["thrust"])
     ax[3].set_ylabel("thrust (N)")
     ax[3].set_xlabel("time (s)")
-    fig.suptitle(title)
-    fig.tight_layout()
-    f = out / f"{stem}-longitudinal.png"
-    fig.savefig(f, dpi=90)
-    plt.close(fig)
-    files.append(str(f))
+    files.append(_save(plt, fig, out / f"{stem}-longitudinal.png", title))
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 5))
     ax[0].plot(x[:, 1], x[:, 0], label="flown")
@@ -53,12 +56,7 @@ def plot_flight(log: dict, out_dir: str | Path, stem: str, title: str = "") -> l
     ax[1].plot(t, np.hypot(x[:, 0] - ref[:, 0], x[:, 1] - ref[:, 1]))
     ax[1].set_xlabel("time (s)")
     ax[1].set_ylabel("horizontal path error (m)")
-    fig.suptitle(title)
-    fig.tight_layout()
-    f = out / f"{stem}-path.png"
-    fig.savefig(f, dpi=90)
-    plt.close(fig)
-    files.append(str(f))
+    files.append(_save(plt, fig, out / f"{stem}-path.png", title))
 
     fig, ax = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
     for i, (name, j) in enumerate((("roll", 6), ("pitch", 7), ("yaw", 8))):
@@ -71,10 +69,5 @@ def plot_flight(log: dict, out_dir: str | Path, stem: str, title: str = "") -> l
     ax[3].set_ylabel("surfaces (deg)")
     ax[3].set_xlabel("time (s)")
     ax[3].legend()
-    fig.suptitle(title)
-    fig.tight_layout()
-    f = out / f"{stem}-attitude.png"
-    fig.savefig(f, dpi=90)
-    plt.close(fig)
-    files.append(str(f))
+    files.append(_save(plt, fig, out / f"{stem}-attitude.png", title))
     return files

@@ -25,3 +25,12 @@ B513_DEG = np.array([
 ])
 B513 = B513_DEG.copy()
 B513[:, :3] /= DEG  # SI: per rad
+
+
+def thesis_point() -> np.ndarray:
+    """The thesis' operating point (5.12): 5000 m, U 140, W 7.5 m/s, theta 0.05352 rad."""
+    x = np.zeros(12)
+    x[2] = -5000.0
+    x[3], x[5] = 140.0, 7.5
+    x[7] = 0.05352
+    return x

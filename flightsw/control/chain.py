@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from flightsw.control.controller import FlightController
+from flightsw.control.controller import BASE_INPUTS, FLAP_INPUTS, FlightController
 from flightsw.control.schedule import GainSchedule
 from sim.config import ConfigError
 from sim.engine import engine_params, max_thrust
@@ -44,11 +44,6 @@ def _allocation_variant(sched: GainSchedule) -> str | None:
 
     name = sched.meta.get("weights")
     return None if name is None else load_weights(name).allocation_variant
-
-
-#: the allocator inputs the controller knows, in the order it fills them
-BASE_INPUTS = ("rudder", "elevon_left", "elevon_right", "throttle")
-FLAP_INPUTS = BASE_INPUTS + ("flap",)
 
 
 class ControlChain:
@@ -82,7 +77,8 @@ class ControlChain:
             variant = _allocation_variant(sched)
             acfg = load_allocation_config(variant=variant)
             if acfg.inputs == FLAP_INPUTS:
-                b0 = np.column_stack([b0, sched.B_flap[0, 0]])
+                # the flap's column is set every tick, from its load curve
+                b0 = np.column_stack([b0, np.zeros(6)])
             elif acfg.inputs != BASE_INPUTS:
                 key = "inputs" if variant is None else f"variants.{variant}.inputs"
                 raise ConfigError(acfg.source, key,

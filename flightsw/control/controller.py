@@ -73,6 +73,11 @@ from flightsw.control.schedule import GainSchedule
 
 G0 = 9.80665
 
+#: the allocator inputs the controller fills, in its order: the four the LQ
+#: designs on, and with the flap as secondary pitch effector a fifth
+BASE_INPUTS = ("rudder", "elevon_left", "elevon_right", "throttle")
+FLAP_INPUTS = BASE_INPUTS + ("flap",)
+
 
 def _curve_at(curve: np.ndarray, grid: np.ndarray, f: float, value: np.ndarray,
               slope: np.ndarray | None) -> None:
@@ -158,9 +163,8 @@ class FlightController:
         self.flap_alloc = allocator is not None and allocator.n == 5
         if self.flap_alloc:
             names = allocator.config.inputs
-            if names != ("rudder", "elevon_left", "elevon_right", "throttle", "flap"):
-                raise ValueError(f"a five-input allocation must be rudder, elevon_left, "
-                                 f"elevon_right, throttle, flap; got {names}")
+            if names != FLAP_INPUTS:
+                raise ValueError(f"a five-input allocation must be {FLAP_INPUTS}; got {names}")
             if schedule.D_flap.size == 0:
                 raise ValueError("the schedule has no flap load curve (D_flap): rebuild it")
         self.b_flap = np.zeros(6)  # the flap's column this tick (curve slope at its last command)
@@ -183,7 +187,6 @@ class FlightController:
         self._u5t = np.zeros(5)
         self._u5 = np.zeros(5)  # allocator's last real command: rudder, eL, eR, throttle, flap
         self._v_cmd = np.zeros(3)  # virtual rudder, eL, eR commands (the servo model's input)
-        self.flap_equiv = 0.0  # virtual symmetric elevon the flap adds this tick, rad
         # internal model of the second-order servos (position, rate) for the
         # actuator states of the design; exact discretisation per tick
         self.act_model = actuator_model
@@ -221,7 +224,6 @@ class FlightController:
         self._u5[0:4] = self._u4
         self._u5[4] = u_now[3]
         self._v_cmd[:] = u_now[0:3]
-        self.flap_equiv = 0.0
         self.thr_est = float(u_now[4])
         self.act[:, 0] = u_now[0:3]
         self.act[:, 1] = 0.0
@@ -463,7 +465,6 @@ class FlightController:
         _curve_at(self._fcurve, self._fgrid, u[4], self._d_cmd, None)
         m_el = self.B_act[4, 1] + self.B_act[4, 2]
         fe = (self._d_cmd[4] - self._d_trim[4]) / m_el if m_el != 0.0 else 0.0
-        self.flap_equiv = fe
         self._u4[0] = u[0]
         self._u4[1] = u[1] + fe
         self._u4[2] = u[2] + fe

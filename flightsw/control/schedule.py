@@ -35,8 +35,7 @@ class GainSchedule:
     ``K[i, j]`` is the gain at ``alts[i]``, ``machs[j]``; ``x_trim`` (12,),
     ``u_trim`` (5: rudder, eL, eR, flap, throttle), ``tau_trim`` (6: the body
     forces and moments the controls and engine supply at trim), ``B_act``
-    (6x4, SI), ``B_flap`` (6, per rad: the flap's column at the trim),
-    ``D_flap`` (``flap_grid`` x 6: the loads the flap adds at each deflection
+    (6x4, SI), ``D_flap`` (``flap_grid`` x 6: the loads the flap adds at each deflection
     of ``flap_grid`` (rad) over flap zero, at the trim state: its real,
     nonlinear effect, for an allocation that uses it as a secondary pitch
     effector) and the trim airspeed.
@@ -56,7 +55,6 @@ class GainSchedule:
     integrators: tuple[str, ...]
     max_cl_real: np.ndarray = field(default_factory=lambda: np.zeros(0))
     meta: dict = field(default_factory=dict)
-    B_flap: np.ndarray = field(default_factory=lambda: np.zeros(0))
     flap_grid: np.ndarray = field(default_factory=lambda: np.zeros(0))
     D_flap: np.ndarray = field(default_factory=lambda: np.zeros(0))
     _scratch: dict = field(default_factory=dict, repr=False, compare=False)
@@ -77,11 +75,6 @@ class GainSchedule:
         for arr, out in ((self.K, K_out), (self.x_trim, x_out), (self.u_trim, u_out),
                          (self.tau_trim, tau_out), (self.B_act, bact_out)):
             self._blend(arr, i, j, fa, fm, out)
-
-    def lookup_flap(self, alt: float, mach: float, out: np.ndarray) -> None:
-        """Bilinear interpolation of the flap's effectiveness column (6,) into ``out``."""
-        i, j, fa, fm = self._weights(alt, mach)
-        self._blend(self.B_flap, i, j, fa, fm, out)
 
     def lookup_flap_curve(self, alt: float, mach: float, out: np.ndarray) -> None:
         """Bilinear interpolation of the flap's load curve ``D_flap`` (nf, 6) into ``out``."""
@@ -110,7 +103,7 @@ class GainSchedule:
             x_trim=self.x_trim, u_trim=self.u_trim, tau_trim=self.tau_trim,
             B_act=self.B_act, vt=self.vt, states=np.array(self.states),
             inputs=np.array(self.inputs), integrators=np.array(self.integrators, dtype=str),
-            max_cl_real=self.max_cl_real, meta=json.dumps(self.meta), B_flap=self.B_flap,
+            max_cl_real=self.max_cl_real, meta=json.dumps(self.meta),
             flap_grid=self.flap_grid, D_flap=self.D_flap,
         )
 
@@ -126,7 +119,6 @@ class GainSchedule:
                 inputs=tuple(str(s) for s in z["inputs"]),
                 integrators=tuple(str(s) for s in z["integrators"]),
                 max_cl_real=z["max_cl_real"], meta=json.loads(str(z["meta"])),
-                B_flap=z["B_flap"] if "B_flap" in z.files else np.zeros(0),
                 flap_grid=z["flap_grid"] if "flap_grid" in z.files else np.zeros(0),
                 D_flap=z["D_flap"] if "D_flap" in z.files else np.zeros(0),
             )
@@ -244,37 +236,6 @@ def gust_model(airframe, trim) -> tuple[np.ndarray, np.ndarray]:
     return E, L / float(trim.tas)
 
 
-# flap step for its effectiveness column, rad (0.01 deg, as the other surfaces)
-_H_FLAP = 1e-2 * np.pi / 180.0
-
-
-def flap_effectiveness(airframe, trim) -> np.ndarray:
-    """``d loads / d flap`` (6, SI per rad) at a trim: the flap's column of (5.13).
-
-    Central differences on the simulator's loads, one-sided (inward) when the
-    trim flap sits at a limit (at the lower one for the thesis' flap-zero trims).
-    """
-    from sim.model import plant_of
-
-    plant = plant_of(airframe)
-    x0 = np.asarray(trim.x0, float)
-    surf = np.asarray(trim.u0[:4], float)
-    lo = airframe.actuators.flap_min_rad
-    hi = airframe.actuators.flap_max_rad
-
-    def loads(f: float) -> np.ndarray:
-        s = surf.copy()
-        s[3] = f
-        return np.asarray(plant.loads(x0, s, trim.thrust)[0], float)
-
-    f0 = surf[3]
-    if f0 - _H_FLAP < lo:
-        return (loads(f0 + _H_FLAP) - loads(f0)) / _H_FLAP
-    if f0 + _H_FLAP > hi:
-        return (loads(f0) - loads(f0 - _H_FLAP)) / _H_FLAP
-    return (loads(f0 + _H_FLAP) - loads(f0 - _H_FLAP)) / (2.0 * _H_FLAP)
-
-
 #: flap deflections of the scheduled flap load curve, deg (the DATCOM deck has
 #: 1 2 5 10 ... 40; one degree resolves the model's interpolant between them)
 FLAP_CURVE_DEG = np.arange(0.0, 41.0, 1.0)
@@ -347,10 +308,10 @@ def build_schedule(airframe, arch: str, weights: DesignWeights, alts, machs,
         raise ValueError(f"unknown architecture {arch!r}; choose from {ARCHS}")
     alts = np.asarray(alts, float)
     machs = np.asarray(machs, float)
-    Ks, xs, us, taus, bs, vts, cl, bf, df = [], [], [], [], [], [], [], [], []
+    Ks, xs, us, taus, bs, vts, cl, df = [], [], [], [], [], [], [], []
     model = None
     for alt in alts:
-        rowK, rowx, rowu, rowt, rowb, rowv, rowc, rowf, rowd = ([] for _ in range(9))
+        rowK, rowx, rowu, rowt, rowb, rowv, rowc, rowd = ([] for _ in range(8))
         for mach in machs:
             K, trim, lin, model = design_point(airframe, arch, weights, float(alt),
                                                float(mach), dt, actuators)
@@ -361,7 +322,6 @@ def build_schedule(airframe, arch: str, weights: DesignWeights, alts, machs,
             rowb.append(actuator_effectiveness(lin))
             rowv.append(trim.tas)
             rowc.append(_stability_margin(model, K, dt))
-            rowf.append(flap_effectiveness(airframe, trim))
             rowd.append(flap_load_curve(airframe, trim))
         Ks.append(rowK)
         xs.append(rowx)
@@ -370,7 +330,6 @@ def build_schedule(airframe, arch: str, weights: DesignWeights, alts, machs,
         bs.append(rowb)
         vts.append(rowv)
         cl.append(rowc)
-        bf.append(rowf)
         df.append(rowd)
     states = model.states
     if weights.command_rate_max is not None:
@@ -382,5 +341,5 @@ def build_schedule(airframe, arch: str, weights: DesignWeights, alts, machs,
         max_cl_real=np.array(cl),
         meta={"airframe": airframe.name, "weights": weights.name, "dt": dt,
               "actuators": actuators},
-        B_flap=np.array(bf), flap_grid=FLAP_CURVE_DEG * (np.pi / 180.0), D_flap=np.array(df),
+        flap_grid=FLAP_CURVE_DEG * (np.pi / 180.0), D_flap=np.array(df),
     )

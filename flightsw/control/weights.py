@@ -64,6 +64,13 @@ def _actuator_option(sec: Section, model: str, key: str, what: str) -> bool:
     return True
 
 
+def _actuator_maxima(sec: Section, surface: str, throttle: str) -> np.ndarray:
+    """Bryson maxima of the four LQ inputs (rudder, eL, eR: one elevon key; throttle), SI."""
+    el = sec.float(f"elevon{surface}", positive=True) * DEG
+    return np.array([sec.float(f"rudder{surface}", positive=True) * DEG, el, el,
+                     sec.float(f"throttle{throttle}", positive=True)])
+
+
 def _set(sec: Section, name: str) -> DesignWeights:
     model = sec.str("model", choices=("force", "actuator"))
     pos = sec.vector("max_position_m", 3)
@@ -84,13 +91,7 @@ def _set(sec: Section, name: str) -> DesignWeights:
     if model == "force":
         inp = sec.vector("max_inputs", 6)
     else:
-        inp_sec = sec.section("max_inputs")
-        inp = np.array([
-            inp_sec.float("rudder_deg", positive=True) * DEG,
-            inp_sec.float("elevon_deg", positive=True) * DEG,
-            inp_sec.float("elevon_deg", positive=True) * DEG,
-            inp_sec.float("throttle", positive=True),
-        ])
+        inp = _actuator_maxima(sec.section("max_inputs"), "_deg", "")
     state_max = np.concatenate(parts)
     if np.any(state_max <= 0):
         raise ConfigError(sec.path, sec.prefix, "every Bryson maximum must be positive")
@@ -102,13 +103,7 @@ def _set(sec: Section, name: str) -> DesignWeights:
                           "a disturbance model needs the actuator design model")
     rate_max = None
     if _actuator_option(sec, model, "max_command_rate", "a command-rate design"):
-        rs = sec.section("max_command_rate")
-        rate_max = np.array([
-            rs.float("rudder_deg_s", positive=True) * DEG,
-            rs.float("elevon_deg_s", positive=True) * DEG,
-            rs.float("elevon_deg_s", positive=True) * DEG,
-            rs.float("throttle_per_s", positive=True),
-        ])
+        rate_max = _actuator_maxima(sec.section("max_command_rate"), "_deg_s", "_per_s")
     flap_trim = None
     if _actuator_option(sec, model, "flap_trim_elevon_deg", "the flap trim"):
         flap_trim = sec.float("flap_trim_elevon_deg") * DEG

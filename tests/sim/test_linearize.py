@@ -14,6 +14,7 @@ from scipy.linalg import expm
 from sim.linearize import classify_modes, jacobians, linearize, main_linearize
 from sim.model import Plant, Simulator
 from sim.trim import trim_level
+from tests.thesis_data import thesis_point
 
 D = math.pi / 180.0
 # Table 4-1, 5000 m, Mach 0.45, "close to an equilibrium point"
@@ -29,15 +30,6 @@ def plant() -> Plant:
 @pytest.fixture(scope="module")
 def lin(plant: Plant):
     return linearize(plant, trim_level(plant, 5000.0, tas=140.0))
-
-
-def _thesis_point() -> np.ndarray:
-    """The operating point (5.12)."""
-    x = np.zeros(12)
-    x[2] = -5000.0
-    x[3], x[5] = 140.0, 7.5
-    x[7] = 0.05352
-    return x
 
 
 def _table(title: str, modes: list[dict]) -> None:
@@ -80,7 +72,7 @@ def test_eigenvalues_at_trim_vs_table_4_1(lin) -> None:
 
 def test_eigenvalues_at_thesis_point(plant: Plant) -> None:
     """The thesis' own target: (5.12), surfaces at zero, not quite an equilibrium."""
-    A, _, _ = jacobians(plant, _thesis_point(), np.zeros(4), 1500.0)
+    A, _, _ = jacobians(plant, thesis_point(), np.zeros(4), 1500.0)
     eig, vec = np.linalg.eig(A)
     modes = classify_modes(eig, vec, 140.2)
     _table("eigenvalues, thesis airframe, at (5.12) with surfaces at zero", modes)
@@ -93,7 +85,7 @@ def test_eigenvalues_at_thesis_point(plant: Plant) -> None:
 
 def test_a_matrix_entries_vs_5_4_1(plant: Plant) -> None:
     """Kinematic and gravity entries of A at (5.12) (printed in 5.4.1.3/5.4.1.4)."""
-    A, _, _ = jacobians(plant, _thesis_point(), np.zeros(4), 1500.0)
+    A, _, _ = jacobians(plant, thesis_point(), np.zeros(4), 1500.0)
     V = math.hypot(140.0, 7.5)
     assert A[1, 8] == pytest.approx(V, rel=1e-6)  # Ye / psi: 140.2
     assert A[2, 7] == pytest.approx(-V, rel=1e-6)

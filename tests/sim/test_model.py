@@ -11,6 +11,7 @@ import pytest
 from sim import state as S
 from sim.model import NAV_NAMES, Plant, Simulator, main_run, run_scenario
 from sim.trim import trim_level
+from tests.thesis_data import thesis_point
 
 D = math.pi / 180.0
 SCENARIO = "open_loop_elevon_step"
@@ -29,14 +30,6 @@ def tr(plant: Plant):
 def _sim(plant: Plant, **kw) -> Simulator:
     kw.setdefault("actuator_mode", "instant")
     return Simulator(plant.airframe, aero=plant.aero, **kw)
-
-
-def _thesis_point() -> np.ndarray:
-    x = np.zeros(12)
-    x[2] = -5000.0
-    x[3], x[5] = 140.0, 7.5
-    x[7] = 0.05352
-    return x
 
 
 def test_holds_trim(plant: Plant, tr) -> None:
@@ -66,7 +59,7 @@ def _pitch_response(plant: Plant, elevon_deg: float, T: float = 0.4) -> np.ndarr
     """Thesis 4.3.3: from (5.12), elevons held, no control."""
     sim = _sim(plant)
     u = np.array([0.0, elevon_deg * D, elevon_deg * D, 0.0, 0.585])
-    sim.reset(_thesis_point(), u, 1434.0)
+    sim.reset(thesis_point(), u, 1434.0)
     return sim.run(u, T)
 
 
@@ -106,7 +99,7 @@ def test_quaternion_agrees_with_euler(plant: Plant) -> None:
     for att in ("euler", "quaternion"):
         sim = _sim(plant, attitude=att)
         u = np.array([2 * D, 11 * D, 9 * D, 0.0, 0.6])
-        sim.reset(_thesis_point(), u, 1434.0)
+        sim.reset(thesis_point(), u, 1434.0)
         hs.append(sim.run(u, 0.4))
     assert np.abs(hs[0][-1, 7:10]).max() > 0.05  # roll and pitch moved
     # the two forms integrate different variables: they agree to RK4 truncation
@@ -132,7 +125,7 @@ def test_quaternion_loops_through_vertical(plant: Plant) -> None:
     for att in ("quaternion", "euler"):
         sim = _sim(plant, attitude=att)
         u = np.array([0.0, 0.0, 0.0, 0.0, 1.0])
-        sim.reset(_thesis_point(), u, 2400.0)
+        sim.reset(thesis_point(), u, 2400.0)
         h = sim.run(u, 0.6)
         assert np.all(np.isfinite(h))
         out.append((h, sim))
