@@ -14,7 +14,7 @@ from sim.config import Section, load_yaml, resolve_config
 
 def main(argv: list[str] | None = None) -> int:
     from flightsw.executive import Executive, add_stats_argument, load_executive_config
-    from flightsw.sitl import FlightApp
+    from flightsw.vehicle import FlightApp
 
     ap = argparse.ArgumentParser(prog="python -m flightsw run", description=__doc__)
     ap.add_argument("--config", required=True, help="flight config (config/flight/NAME.yaml)")
