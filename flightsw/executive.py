@@ -429,14 +429,19 @@ class Executive:
         self._stop = True
 
     def shutdown(self) -> None:
-        """Stop the workers and put the outputs in failsafe."""
+        """Stop the workers. The outputs are left as they are.
+
+        The end of a run is not a decision about the vehicle: an aircraft
+        that is unstable in pitch is lost if its surfaces go to their failsafe
+        values in the air. Disarming is the commander's (an explicit, forced
+        command in the air) and the HAL's on ``close`` (the process ends).
+        """
         for w in self._workers.values():
             w.stop()
         for w in self._workers.values():
             w.thread.join(timeout=0.1)  # a hung task's thread is a daemon: left behind
         self._workers.clear()
         self._perf_end = self.hal.perf_counter()
-        self.hal.disarm()
 
     def run(self, duration_s: float | None = None, max_ticks: int | None = None,
             stats_json: str | Path | None = None) -> dict[str, Any]:
@@ -734,8 +739,10 @@ class Executive:
             "chain_ok": self.chain_ok,
             "chain_faults": self.chain_faults,
             "group_skips": dict(self._group_skips),
-            "failsafe": self.hal.in_failsafe,
-            "failsafe_reason": self.hal.failsafe_reason,
+            # outputs latched at failsafe by a fault (being disarmed is not one)
+            "failsafe": self.hal.faulted,
+            "failsafe_reason": self.hal.failsafe_reason if self.hal.faulted else None,
+            "armed": bool(self.hal.armed),
             "events": list(self.events),
         }
 

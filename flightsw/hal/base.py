@@ -138,6 +138,11 @@ class Hal(ABC):
         return self._armed
 
     @property
+    def faulted(self) -> bool:
+        """A fault latched the outputs at failsafe (until the next :meth:`arm`)."""
+        return self._fault
+
+    @property
     def in_failsafe(self) -> bool:
         """Outputs are held at failsafe (disarmed or a latched fault)."""
         return self._fault or not self._armed

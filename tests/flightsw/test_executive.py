@@ -324,7 +324,9 @@ def test_stats_json_contract(tmp_path):
     assert set(s["jitter_us"]) >= {"p50", "p99", "max"}
     assert s["ticks"] == 30 and s["sim_time_s"] == pytest.approx(0.29)
     assert s["tasks"]["controller"]["p99_us"] <= s["tasks"]["controller"]["max_us"]
-    assert hal.in_failsafe  # disarmed at exit
+    # the end of a run is not a disarm: the outputs stay commanded
+    assert hal.armed and not hal.in_failsafe
+    assert s["failsafe"] is False and s["failsafe_reason"] is None and s["armed"] is True
 
 
 @pytest.mark.parametrize("change, key", [
