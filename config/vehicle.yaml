@@ -1,0 +1,49 @@
+# Vehicle core (issue 9). Each top-level section belongs to one module and is
+# validated when that module loads it; every error names this file and the key.
+
+# --------------------------------------------------------------------- commander
+# flightsw/commander.py, docs/commander.md: arming and modes.
+commander:
+  # What an accepted arm engages: `mission` (the loaded mission if it is
+  # valid, else hold) or `hold` (always hold; start the mission by command).
+  on_arm: mission
+  # The in-air decision: either condition is enough. A plain disarm in the air
+  # is refused; unknown (non-finite) nav counts as in the air.
+  in_air:
+    min_airspeed_m_s: 15.0    # well below the 0.08 Mach (27 m/s) low end of the tables
+    min_height_m: 5.0         # above ground_altitude_m
+    ground_altitude_m: 0.0    # ground elevation under the aircraft (until a home is set)
+  # Flight-termination output set (mode `terminate`; the HAL clips it to its
+  # limits). Engine off, elevons full opposite and rudder full: a spiral that
+  # keeps the impact close below the aircraft. Set it for your range's rules.
+  termination:
+    rudder_deg: 20.0
+    elevon_left_deg: 20.0
+    elevon_right_deg: -20.0
+    flap_deg: 40.0
+    throttle: 0.0
+  # Failsafe source -> action (none < hold < terminate). `none` flies on.
+  failsafe_actions:
+    link_lost: hold           # ground link lost (issue 11)
+    task_fault: hold          # a control-chain task isolated by the executive
+  history: 64                 # transitions kept for the log and telemetry
+
+# ------------------------------------------------------------------------ prearm
+# flightsw/prearm.py: the checks an arm needs; each failure is named.
+prearm:
+  # Checks that block arming (all are run and reported). Names: nav_valid,
+  # schedule_loaded, outputs_present, mission_valid, in_envelope.
+  required: [nav_valid, schedule_loaded, outputs_present, mission_valid, in_envelope]
+  nav_max_age_s: 0.1          # nav sample no older than this (HAL time)
+  # The gain schedule is stable where the aircraft is: every design point the
+  # gains are blended from has its largest closed-loop real part below this.
+  schedule_max_closed_loop_real_per_s: 0.0
+  # Where the aero tables have data (sim/data/aero_tables.npz) and the bank limit.
+  envelope:
+    mach_min: 0.08
+    mach_max: 0.7
+    altitude_min_m: 10.0
+    altitude_max_m: 12000.0
+    alpha_min_deg: -2.0
+    alpha_max_deg: 20.0
+    bank_max_deg: 60.0
