@@ -80,7 +80,7 @@ def _corners(grid: np.ndarray, x: float) -> tuple[int, ...]:
         return (0,)
     if x >= grid[-1]:
         return (n - 1,)
-    i = int(np.searchsorted(grid, x) - 1)
+    i = int(np.searchsorted(grid, x, side="right") - 1)  # grid[i] <= x < grid[i + 1]
     return (i,) if x == grid[i] else (i, i + 1)
 
 
