@@ -86,42 +86,21 @@ def load_scenario(name_or_path: str) -> Scenario:
 
 
 def _cache_dir() -> Path:
-    base = os.environ.get("SRC_CACHE_DIR") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "src-flight")
-    p = Path(base)
-    p.mkdir(parents=True, exist_ok=True)
-    return p
+    """The schedule cache (:func:`flightsw.control.artifact.cache_dir`)."""
+    from flightsw.control.artifact import cache_dir
+
+    return cache_dir()
 
 
 def schedule_for(airframe, arch: str, weights_name: str, alts, machs,
                  dt: float | None = None, actuators: str = "realistic") -> GainSchedule:
-    """The gain schedule, from the cache when its inputs are unchanged."""
-    from sim.aero.buildup import default_table_path
+    """The gain schedule, from the cache when its key (every design input) is unchanged.
 
-    h = hashlib.sha256()
-    h.update(Path(airframe.source).read_bytes())
-    h.update((config_dir() / "control" / "lq.yaml").read_bytes())
-    h.update(default_table_path().read_bytes())
-    h.update(json.dumps([arch, weights_name, list(map(float, alts)),
-                         list(map(float, machs)), dt, actuators, 4]).encode())
-    for mod in ("flightsw/control/lq.py", "flightsw/control/schedule.py",
-                "flightsw/control/weights.py", "sim/trim.py", "sim/linearize.py",
-                "sim/model.py", "sim/turbulence.py"):
-        src = Path(__file__).resolve().parent.parent / mod
-        if src.exists():
-            h.update(src.read_bytes())
-    path = _cache_dir() / f"schedule-{arch}-{h.hexdigest()[:16]}.npz"
-    if path.exists():
-        try:
-            return GainSchedule.load(path)
-        except (OSError, ValueError, KeyError):
-            pass
-    sched = build_schedule(airframe, arch, load_weights(weights_name), alts, machs, dt,
-                           actuators)
-    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-    sched.save(tmp)
-    os.replace(tmp, path)
-    return sched
+    See :func:`flightsw.control.artifact.schedule_for` and docs/schedule.md.
+    """
+    from flightsw.control.artifact import schedule_for as cached_schedule
+
+    return cached_schedule(airframe, arch, weights_name, alts, machs, dt, actuators)
 
 
 # --------------------------------------------------------------------------- run
