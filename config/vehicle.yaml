@@ -39,6 +39,7 @@ prearm:
   # gains are blended from has its largest closed-loop real part below this.
   schedule_max_closed_loop_real_per_s: 0.0
   # Where the aero tables have data (sim/data/aero_tables.npz) and the bank limit.
+  # Without this key the checks read the top-level `envelope:` section (same keys).
   envelope:
     mach_min: 0.08
     mach_max: 0.7

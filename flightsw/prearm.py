@@ -294,11 +294,17 @@ def parse_prearm_config(data: dict[str, Any], path: str | Path = "<dict>") -> Pr
         if n not in CHECK_NAMES:
             raise ConfigError(path, sec._key(f"required[{i}]"),
                               f"unknown check {n!r}; expected one of {CHECK_NAMES}")
+    # One envelope for the vehicle: the top-level `envelope:` section when the
+    # file has one and `prearm:` has none, else `prearm.envelope`.
+    if not sec.has("envelope") and "envelope" in data:
+        env = parse_envelope(Section(data, path).section("envelope"))
+    else:
+        env = parse_envelope(sec.section("envelope"))
     return PrearmConfig(
         source=str(path), required=tuple(dict.fromkeys(req)),
         nav_max_age_s=sec.float("nav_max_age_s", positive=True),
         schedule_max_cl_real=sec.float("schedule_max_closed_loop_real_per_s"),
-        envelope=parse_envelope(sec.section("envelope")),
+        envelope=env,
     )
 
 

@@ -262,3 +262,19 @@ def test_config_errors_name_file_and_key(tmp_path, mutate, key):
     with pytest.raises(ConfigError) as exc:
         load_prearm_config(p)
     assert exc.value.key == key and p in str(exc.value)
+
+
+def test_top_level_envelope_is_used_when_prearm_has_none(tmp_path):
+    data = yaml.safe_load((config_dir() / "vehicle.yaml").read_text())
+    env = data["prearm"].pop("envelope")
+    data["envelope"] = dict(env, bank_max_deg=30.0)
+    cfg = parse_prearm_config(data, "v.yaml")
+    assert cfg.envelope.bank_max_rad == pytest.approx(30 * D)
+    data["envelope"]["mach_max"] = 0.01
+    with pytest.raises(ConfigError) as exc:
+        parse_prearm_config(data, "v.yaml")
+    assert exc.value.key == "envelope.mach_max"
+    del data["envelope"]
+    with pytest.raises(ConfigError) as exc:
+        parse_prearm_config(data, "v.yaml")
+    assert exc.value.key == "prearm.envelope"
