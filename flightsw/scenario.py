@@ -22,7 +22,7 @@ from flightsw.control.schedule import ARCHS, GainSchedule, build_schedule
 from flightsw.control.weights import load_weights
 from sim.config import ConfigError, Section, config_dir, load_airframe, load_yaml, resolve_config
 from sim.model import TURBULENCE_STARTS
-from sim.state import NAV_ALPHA, NAV_ALT, NAV_X
+from sim.state import NAV_ACT, NAV_ALPHA, NAV_ALT, NAV_T, NAV_THRUST, NAV_X
 
 DEG = math.pi / 180.0
 TURBULENCE = ("none", "light", "moderate", "severe")
@@ -31,6 +31,7 @@ TURBULENCE = ("none", "light", "moderate", "severe")
 @dataclass
 class Scenario:
     name: str
+    source: str
     description: str
     mission: str
     airframe: str
@@ -65,6 +66,7 @@ def load_scenario(name_or_path: str) -> Scenario:
     met = root.section("metrics", required=False)
     return Scenario(
         name=root.str("name"),
+        source=str(path),
         description=root.str("description", ""),
         mission=root.str("mission"),
         airframe=root.str("airframe", "default"),
@@ -134,12 +136,17 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
         turbulence_start: str | None = None) -> dict:
     """Fly one scenario; returns ``{"metrics": ..., "log": ...}``.
 
-    ``resolve`` turns on the online re-design (lockstep: applied at a
-    deterministic time, so the run stays reproducible). ``turbulence_start``
-    overrides the scenario's (``"stationary"`` or ``"rest"``).
+    The flight software is the vehicle application (:mod:`flightsw.vehicle`)
+    run by the executive on the in-process HAL: the same tick path as SITL
+    and the hardware. ``resolve`` turns on the online re-design (lockstep:
+    applied at a deterministic time, so the run stays reproducible).
+    ``turbulence_start`` overrides the scenario's (``"stationary"`` or
+    ``"rest"``).
     """
-    from flightsw.control.chain import ControlChain, trim_feedforward_for
-    from flightsw.guidance import load_mission
+    from flightsw.executive import Executive, load_executive_config
+    from flightsw.hal.config import load_sitl_config
+    from flightsw.hal.inproc import InprocHal
+    from flightsw.vehicle import FlightApp, VehicleSpec
     from sim.model import Simulator
 
     if arch not in ARCHS:
@@ -149,23 +156,34 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
     tstart = scn.turbulence_start if turbulence_start is None else turbulence_start
     if tstart not in TURBULENCE_STARTS:
         raise ValueError(f"--turbulence-start must be one of {TURBULENCE_STARTS}")
+    ecfg = load_executive_config()
+    if abs(ecfg.period_s - scn.dt) > 1e-12:
+        raise ConfigError(scn.source, "dt_s", f"the executive runs at {ecfg.period_s} s "
+                          f"({ecfg.source}); a scenario flies at the same step")
     af = load_airframe(scn.airframe)
     sched = schedule_for(af, arch, scn.weights[arch], scn.schedule_alts, scn.schedule_machs,
                          scn.dt, actuators)
-    mission = load_mission(scn.mission)
-    chain = ControlChain(af, sched, mission, trim_feedforward_for(arch))
-    if resolve:
-        chain.enable_resolver(lockstep=True)
+    spec = VehicleSpec(airframe=scn.airframe, arch=arch, weights=scn.weights[arch],
+                       actuators=actuators, schedule_alts=tuple(scn.schedule_alts),
+                       schedule_machs=tuple(scn.schedule_machs), mission=scn.mission,
+                       resolve=resolve)
     sim = Simulator(af, dt=scn.dt, turbulence=turbulence, seed=seed, wind_ned=scn.wind_ned,
                     actuator_mode=actuators, force_input=(arch == "thesis-force"),
                     turbulence_start=tstart)
-    tr, xs = start_state(af, sched, mission)
+    hal = InprocHal(sim, load_sitl_config().limits)
+    app = FlightApp(hal, spec, schedule=sched)
+    tr, xs = start_state(af, sched, app.mission)
     sim.reset(x0=xs, u0=tr.u0, thrust0=tr.thrust)
-    chain.reset(np.asarray(tr.u0, float))
-    ctrl = chain.ctrl
+    hal.sync()
+    exe = Executive(hal, ecfg)
+    app.bind(exe)
+    hal.arm()
+    ctrl = app.chain.ctrl
     T = scn.duration_s if duration_s is None else duration_s
     n = int(round(T / scn.dt))
-    nav = sim.nav
+    # The record of tick k holds the nav the chain used (before the step its
+    # command makes); the surfaces, thrust and alpha that command produced are
+    # in the nav of tick k + 1: one tick more than the scenario's steps.
     log_t = np.zeros(n)
     log_x = np.zeros((n, 12))
     log_ref = np.zeros((n, 12))
@@ -175,27 +193,30 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
     log_alpha = np.zeros(n)
     log_sat = np.zeros(n, dtype=bool)
     log_flap = np.zeros(n)  # flap command minus its scheduled trim (the secondary use)
-    for k in range(n):
-        t = sim.t
-        chain.guide(t)
-        chain.compute(nav)
-        out = chain.allocate(scn.dt)
-        log_t[k] = t
+    nav = app.nav
+    exe.start()
+    for k in range(n + 1):
+        exe.tick()
+        if k > 0:
+            log_surf[k - 1] = nav[NAV_ACT][:4]
+            log_thrust[k - 1] = nav[NAV_THRUST]
+            log_alpha[k - 1] = nav[NAV_ALPHA]
+            # departed: the state diverged, or the HAL latched its outputs at
+            # failsafe (a non-finite command: the chain diverged first)
+            if not np.all(np.isfinite(nav)) or nav[NAV_ALT] < 0 or hal.faulted:
+                n = k
+                break
+        if k == n:
+            break
+        log_t[k] = nav[NAV_T]
         log_x[k] = nav[NAV_X]
-        log_ref[k] = chain.x_ref
+        log_ref[k] = app.chain.x_ref
         log_unmet[k] = ctrl.unmet
         log_sat[k] = ctrl.saturated
         if arch != "thesis-force":
             log_flap[k] = ctrl.u_cmd[3] - ctrl.u_trim[3]
-        sim.step(out)
-        nav = sim.nav
-        log_surf[k] = sim.surfaces
-        log_thrust[k] = sim.thrust
-        log_alpha[k] = nav[NAV_ALPHA]
-        if not np.all(np.isfinite(nav)) or nav[NAV_ALT] < 0:
-            n = k + 1
-            break
-    chain.close()
+    exe.shutdown()
+    app.close()
     log = {"t": log_t[:n], "x": log_x[:n], "ref": log_ref[:n], "surfaces": log_surf[:n],
            "thrust": log_thrust[:n], "unmet": log_unmet[:n], "alpha": log_alpha[:n],
            "saturated": log_sat[:n], "flap_from_trim": log_flap[:n]}
@@ -205,7 +226,10 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
                     "duration_s": float(n * scn.dt),
                     "airframe": af.name,
                     "schedule_max_closed_loop_real": float(np.max(sched.max_cl_real)),
-                    "online_redesigns": chain.resolver.designs if chain.resolver else 0})
+                    "online_redesigns": (app.chain.resolver.designs if app.chain.resolver
+                                         else 0),
+                    "executive": {"ticks": exe.ticks, "slips": exe.slips,
+                                  "chain_faults": exe.chain_faults}})
     return {"metrics": metrics, "log": log if record else None}
 
 

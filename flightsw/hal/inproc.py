@@ -8,6 +8,7 @@ simulator with the latched actuator command until its time reaches ``t``;
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -35,8 +36,10 @@ class InprocHal(Hal):
         super().__init__(limits, nav_timeout_s, lockstep=True)
         self.sim = sim
         self.dt = float(sim.dt)
-        # What the simulator steps with; _emit only latches it.
-        self._u_sim = self.limits.failsafe.copy()
+        # What the simulator steps with; _emit only latches it. A force-input
+        # simulator (the thesis' 6.1) steps with six forces and moments.
+        self._force = bool(getattr(sim, "force_input", False))
+        self._u_sim = np.zeros(6) if self._force else self.limits.failsafe.copy()
         self._last_t = float(sim.t)
         self._emit_failsafe()
         self._pull()
@@ -57,6 +60,12 @@ class InprocHal(Hal):
             self.sim.step(self._u_sim)
             self._pull()
 
+    def sync(self) -> None:
+        """Take the simulator's current state as it is (after a reset by its owner
+        before the flight starts): nav, time, and no reset reported."""
+        self._last_t = float(self.sim.t)
+        self._pull()
+
     def _pull(self) -> None:
         t = float(self.sim.t)
         if t < self._last_t:
@@ -67,4 +76,25 @@ class InprocHal(Hal):
         self._set_nav_valid(t)
 
     def _emit(self, u5: np.ndarray) -> None:
-        np.copyto(self._u_sim, u5)
+        if self._force:
+            self._u_sim[:] = 0.0  # failsafe of a force-input airframe: no force
+        else:
+            np.copyto(self._u_sim, u5)
+
+    def write_forces(self, tau: np.ndarray) -> None:
+        """Command the six body forces and moments of a force-input simulator.
+
+        The thesis' force-input architecture (6.1) flies a virtual airframe
+        whose "actuators" are X Y Z (N) and L M N (N m). Disarmed or faulted:
+        zero force; a non-finite command latches failsafe.
+        """
+        if not self._force:
+            raise TypeError("write_forces needs a force-input simulator")
+        if self.in_failsafe:
+            self._u_sim[:] = 0.0
+            return
+        if tau.shape != (6,) or not math.isfinite(float(tau.sum())):
+            self.failsafe("non-finite command")
+            self._u_sim[:] = 0.0
+            return
+        np.copyto(self._u_sim, tau)
