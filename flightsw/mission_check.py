@@ -1,0 +1,275 @@
+"""Missions against the flight envelope, checked before anything flies.
+
+:func:`guidance.load_mission <flightsw.guidance.load_mission>` validates a
+mission's fields (leg types, rates, smoothing, its own altitude and bank
+limits). This module checks the flight it describes against what the
+aircraft and its aerodynamic tables cover, leg by leg:
+
+- **Mach** ``V / a(h)`` (ISA speed of sound) at the leg's altitudes, inside
+  the tables' Mach range (0.08 .. 0.7);
+- **altitude** along the leg inside the tables' altitudes (10 .. 12000 m);
+- **bank** of a coordinated turn, ``atan(V omega / g)``, inside the
+  configured bank limit;
+- **alpha** needed to fly the leg (the trim angle of attack at its
+  altitude, Mach, flight-path angle and bank) inside the tables' alpha range
+  (-2 .. 20 deg).
+
+The limits are the vehicle's envelope (``config/vehicle.yaml``; see
+:func:`load_flight_envelope`). The airspeed of a mission is constant (its
+start airspeed), so along a climb or descent the Mach number changes only
+with the speed of sound; each leg is sampled at :data:`SAMPLES` altitudes
+from its start to its end.
+
+The trim alpha here is a lift balance on the tables' zero-deflection lift
+coefficient::
+
+    CL(alpha, h, M) q S = m g cos(gamma) / cos(phi)
+
+solved for alpha by interpolation in the ``static`` CL table (linear in
+altitude and Mach, then inverted along alpha). It leaves out the elevon's
+trim lift and the thrust's lift component, which move the full trim by a few
+tenths of a degree (3.4 deg here against 3.07 deg for the thesis' (5.12)
+trim at 5000 m, Mach 0.44): enough to tell a flyable leg from one that needs
+more lift than the tables have, without the simulator or a trim solver
+(``flightsw run`` must start without them).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim.config import ConfigError
+
+DEG = math.pi / 180.0
+#: altitudes sampled along each leg, start to end
+SAMPLES = 9
+
+# USSA-1976 below 20 km (the thesis' ISA block; sim/atmosphere.py has the whole
+# standard, compiled with numba, which the onboard start does without).
+_R_AIR = 8314.32 / 28.9644  # J/(kg K)
+_GAMMA = 1.4
+_G0 = 9.80665
+_R0 = 6356766.0  # m, geopotential conversion
+_T_SL, _P_SL, _L0, _H1 = 288.15, 101325.0, -0.0065, 11000.0
+_T1 = _T_SL + _L0 * _H1
+_P1 = _P_SL * (_T_SL / _T1) ** (_G0 / _R_AIR / _L0)
+
+
+def isa_density_sound(h_m: float) -> tuple[float, float]:
+    """ISA density (kg/m^3) and speed of sound (m/s) at geometric altitude ``h_m``.
+
+    USSA-1976 troposphere and the isothermal layer above it (valid to 20 km,
+    well above the tables' 12 km).
+    """
+    H = _R0 * h_m / (_R0 + h_m)  # geopotential altitude
+    if H <= _H1:
+        T = _T_SL + _L0 * H
+        p = _P_SL * (_T_SL / T) ** (_G0 / _R_AIR / _L0)
+    else:
+        T = _T1
+        p = _P1 * math.exp(-_G0 / _R_AIR * (H - _H1) / _T1)
+    return p / (_R_AIR * T), math.sqrt(_GAMMA * _R_AIR * T)
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """Flight-envelope limits (SI, radians) and where they came from."""
+
+    mach_min: float
+    mach_max: float
+    altitude_min_m: float
+    altitude_max_m: float
+    alpha_min_rad: float
+    alpha_max_rad: float
+    bank_max_rad: float
+    source: str
+
+
+_LIMIT_FIELDS = ("mach_min", "mach_max", "altitude_min_m", "altitude_max_m", "alpha_min_rad",
+                 "alpha_max_rad", "bank_max_rad")
+
+
+def load_flight_envelope() -> Envelope:
+    """The vehicle's envelope from ``config/vehicle.yaml``.
+
+    Read through ``flightsw.navgate.load_envelope()`` when that loader exists
+    (the ``envelope:`` section), else through the pre-arm checks' loader
+    (``prearm.envelope``): the two must agree, one section in the end.
+
+    Raises
+    ------
+    ConfigError
+        The section is missing or malformed (names the file and key).
+    """
+    limits: Any = None
+    source = ""
+    try:
+        from flightsw.navgate import load_envelope  # type: ignore[attr-defined]
+    except ImportError:
+        load_envelope = None
+    if load_envelope is not None:
+        limits = load_envelope()
+        source = "config/vehicle.yaml envelope"
+    else:
+        from flightsw.prearm import load_prearm_config
+
+        limits = load_prearm_config().envelope
+        source = "config/vehicle.yaml prearm.envelope"
+    missing = [f for f in _LIMIT_FIELDS if not hasattr(limits, f)]
+    if missing:
+        raise ConfigError("config/vehicle.yaml", "envelope",
+                          f"the envelope loader gave no {', '.join(missing)}")
+    return Envelope(**{f: float(getattr(limits, f)) for f in _LIMIT_FIELDS}, source=source)
+
+
+class LiftTable:
+    """The tables' zero-deflection lift coefficient ``CL(alpha, alt, Mach)``.
+
+    Read straight from ``aero_tables.npz`` with numpy (no simulator import).
+    """
+
+    def __init__(self, path: str | Path):
+        path = Path(path)
+        if not path.exists():
+            raise ConfigError(path, "<file>", "aerodynamic tables not found; build them with "
+                              "'python -m sim aero build'")
+        with np.load(path, allow_pickle=False) as z:
+            names = [str(s) for s in z["static_names"]]
+            self.cl = np.ascontiguousarray(z["static"][..., names.index("CL")])
+            self.alpha_rad = z["alpha_deg"].astype(float) * DEG
+            self.alt_m = z["alt_m"].astype(float)
+            self.mach = z["mach"].astype(float)
+        self.path = str(path)
+
+    @classmethod
+    def for_airframe(cls, airframe: Any) -> LiftTable:
+        """The tables the airframe names (``aero_tables``; "default": the shipped ones)."""
+        name = getattr(airframe, "aero_tables", "default")
+        if name in ("", "default"):
+            return cls(Path(str(resources.files("sim") / "data" / "aero_tables.npz")))
+        return cls(name)
+
+    def column(self, alt_m: float, mach: float) -> np.ndarray:
+        """CL against the alpha grid at one altitude and Mach (bilinear, clamped)."""
+        def weights(grid: np.ndarray, x: float) -> tuple[int, float]:
+            x = min(max(x, grid[0]), grid[-1])
+            i = int(min(np.searchsorted(grid, x, side="right") - 1, grid.size - 2))
+            return i, (x - grid[i]) / (grid[i + 1] - grid[i])
+
+        i, fa = weights(self.alt_m, alt_m)
+        j, fm = weights(self.mach, mach)
+        c = self.cl
+        return ((1 - fa) * (1 - fm) * c[:, i, j] + fa * (1 - fm) * c[:, i + 1, j]
+                + (1 - fa) * fm * c[:, i, j + 1] + fa * fm * c[:, i + 1, j + 1])
+
+    def alpha_for(self, cl_req: float, alt_m: float, mach: float) -> float:
+        """Alpha (rad) giving ``cl_req``; -inf/+inf below/above the table's alpha range."""
+        col = self.column(alt_m, mach)
+        if not np.all(np.diff(col) > 0):
+            raise ConfigError(self.path, "static.CL", "lift not increasing with alpha at "
+                              f"{alt_m:.0f} m, Mach {mach:.2f}: cannot invert it")
+        if cl_req < col[0]:
+            return -math.inf
+        if cl_req > col[-1]:
+            return math.inf
+        return float(np.interp(cl_req, col, self.alpha_rad))
+
+
+@dataclass(frozen=True)
+class Violation:
+    """One leg outside the envelope: ``key`` is the mission key (``legs[i]``)."""
+
+    key: str
+    problem: str
+
+
+def _leg_label(i: int, kind: str) -> str:
+    return f"legs[{i}] ({kind})"
+
+
+def check_mission(mission: Any, airframe: Any, envelope: Envelope,
+                  lift: LiftTable | None = None) -> list[Violation]:
+    """Every leg of ``mission`` against ``envelope``; an empty list means it is inside.
+
+    Parameters
+    ----------
+    mission
+        A validated :class:`flightsw.guidance.Mission` (``start``, ``airspeed``,
+        ``legs``, ``gravity``).
+    airframe
+        ``mass_kg``, ``ref.area_m2`` and ``aero_tables`` are read.
+    envelope
+        The limits (:func:`load_flight_envelope`).
+    lift
+        The lift table (read from the airframe's tables when None).
+    """
+    env = envelope
+    lift = lift if lift is not None else LiftTable.for_airframe(airframe)
+    V = float(mission.airspeed)
+    g = float(getattr(mission, "gravity", _G0))
+    weight = float(airframe.mass_kg) * g
+    area = float(airframe.ref.area_m2)
+    out: list[Violation] = []
+    h0 = float(mission.start["altitude_m"])
+    for i, leg in enumerate(mission.legs):
+        h1 = h0 + float(leg.alt_change_m)
+        problem = _check_leg(leg, h0, h1, V, g, weight, area, env, lift)
+        if problem:
+            out.append(Violation(_leg_label(i, leg.kind), problem))
+        h0 = h1
+    return out
+
+
+def _check_leg(leg: Any, h0: float, h1: float, V: float, g: float, weight: float, area: float,
+               env: Envelope, lift: LiftTable) -> str | None:
+    lo, hi = min(h0, h1), max(h0, h1)
+    where = f"{h0:.0f} m" if h0 == h1 else f"{h0:.0f}..{h1:.0f} m"
+    if lo < env.altitude_min_m or hi > env.altitude_max_m:
+        return (f"altitude {where} is outside the flight envelope, "
+                f"{env.altitude_min_m:g}..{env.altitude_max_m:g} m ({env.source})")
+    bank = math.atan(V * abs(float(leg.turn_rate_rad_s)) / g)
+    if bank > env.bank_max_rad:
+        return (f"the turn needs {bank / DEG:.1f} deg of bank at {V:.1f} m/s, beyond the "
+                f"envelope's {env.bank_max_rad / DEG:g} deg ({env.source})")
+    gamma = math.asin(max(-1.0, min(1.0, float(leg.alt_rate_m_s) / V)))
+    lift_req = weight * math.cos(gamma) / math.cos(bank)
+    for h in np.linspace(h0, h1, SAMPLES):
+        rho, a = isa_density_sound(float(h))
+        mach = V / a
+        if not env.mach_min <= mach <= env.mach_max:
+            return (f"Mach {mach:.2f} ({V:.1f} m/s at {h:.0f} m) is outside the flight "
+                    f"envelope, Mach {env.mach_min:g}..{env.mach_max:g} ({env.source})")
+        cl_req = lift_req / (0.5 * rho * V * V * area)
+        alpha = lift.alpha_for(cl_req, float(h), mach)
+        if not env.alpha_min_rad <= alpha <= env.alpha_max_rad:
+            shown = ("below the tables' lowest alpha" if alpha == -math.inf
+                     else "above the tables' highest alpha" if alpha == math.inf
+                     else f"{alpha / DEG:.1f} deg")
+            return (f"trim alpha {shown} (lift coefficient {cl_req:.2f} at {V:.1f} m/s, "
+                    f"{h:.0f} m, bank {bank / DEG:.0f} deg) is outside the flight envelope, "
+                    f"{env.alpha_min_rad / DEG:g}..{env.alpha_max_rad / DEG:g} deg "
+                    f"({env.source})")
+    return None
+
+
+def require_in_envelope(mission: Any, airframe: Any, envelope: Envelope | None = None,
+                        lift: LiftTable | None = None) -> None:
+    """Raise :class:`ConfigError` naming the mission file and the first leg outside.
+
+    Raises
+    ------
+    ConfigError
+        ``<mission file>: key 'legs[i] (kind)': <what, and the limit>``, with
+        the number of further legs outside when there are several.
+    """
+    env = envelope if envelope is not None else load_flight_envelope()
+    bad = check_mission(mission, airframe, env, lift)
+    if bad:
+        more = f" (and {len(bad) - 1} more legs outside)" if len(bad) > 1 else ""
+        raise ConfigError(mission.source, bad[0].key, bad[0].problem + more)
