@@ -21,9 +21,9 @@ def flight_arrays(records: np.ndarray) -> dict[str, np.ndarray]:
     nav = records["nav"]
     return {
         "t": np.array(records["t_mission"], dtype=float),
-        "x": np.ascontiguousarray(nav[:, NAV_X]),
+        "x": np.array(nav[:, NAV_X], dtype=float),
         "ref": np.array(records["x_ref"], dtype=float),
-        "surfaces": np.ascontiguousarray(nav[:, NAV_ACT][:, :4]),
+        "surfaces": np.array(nav[:, NAV_ACT][:, :4], dtype=float),
         "thrust": np.array(nav[:, NAV_THRUST], dtype=float),
         "u": np.array(records["u_cmd"], dtype=float),
     }

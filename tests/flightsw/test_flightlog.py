@@ -109,6 +109,14 @@ def test_file_layout_is_the_documented_one(tmp_path):
     assert FILE_HEAD.size == 20 and CHUNK_HEAD.size == 16
 
 
+def test_fsync_mode_writes_the_same_log(tmp_path):
+    recs = random_records(30, seed=5)
+    with FlightLogWriter(tmp_path, RECORD_DTYPE, {}, 10 * ISZ, 0.1, fsync=True) as w:
+        for k in range(0, 30, 5):
+            w.write(recs[k:k + 5], 0.05 * k)
+    assert len(w.files) > 1 and read_log(tmp_path).records.tobytes() == recs.tobytes()
+
+
 def test_meta_that_is_not_json_fails_at_start(tmp_path):
     with pytest.raises(ValueError):
         FlightLogWriter(tmp_path, RECORD_DTYPE, {"x": float("nan")}, 1 << 20, 0.5)
