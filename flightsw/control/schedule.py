@@ -100,12 +100,15 @@ class GainSchedule:
         tmp = self._scratch.get(out.shape)
         if tmp is None:
             tmp = self._scratch[out.shape] = np.empty(out.shape)
+        # a grid of one value in a direction: its neighbour is itself (weight 0)
+        i1 = i + 1 if i + 1 < arr.shape[0] else i
+        j1 = j + 1 if j + 1 < arr.shape[1] else j
         np.multiply(arr[i, j], (1 - fa) * (1 - fm), out=out)
-        np.multiply(arr[i, j + 1], (1 - fa) * fm, out=tmp)
+        np.multiply(arr[i, j1], (1 - fa) * fm, out=tmp)
         out += tmp
-        np.multiply(arr[i + 1, j], fa * (1 - fm), out=tmp)
+        np.multiply(arr[i1, j], fa * (1 - fm), out=tmp)
         out += tmp
-        np.multiply(arr[i + 1, j + 1], fa * fm, out=tmp)
+        np.multiply(arr[i1, j1], fa * fm, out=tmp)
         out += tmp
 
     # ------------------------------------------------------------------ storage
