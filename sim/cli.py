@@ -1,11 +1,4 @@
-"""``python -m sim``: the airframe model's command line.
-
-Subcommands::
-
-    sim aero build | vlm | coeffs | plot     aerodynamic database
-    sim linearize                            trim + linear model
-    sim run SCENARIO.yaml                    open-loop time history
-    sim serve                                the airframe as its own process (SITL)
+"""``python -m sim`` (installed as ``src-sim``): the airframe model's command line.
 
 Each subcommand's implementation lives with its module; this file only
 dispatches, so that ``python -m sim --help`` stays fast.
@@ -20,6 +13,35 @@ import sys
 import numpy as np
 
 from sim.config import ConfigError
+
+HELP = """\
+The SRC airframe model: aerodynamic database, trim and linear models, simulation.
+
+usage: {cmd} COMMAND [options]
+       {cmd} COMMAND --help      what a command does and its options
+
+commands:
+  aero build       build the aerodynamic tables from the DATCOM outputs
+  aero vlm         build the lateral tables with the vortex lattice
+  aero coeffs      coefficients and forces at one flight condition
+  aero plot        plot the aerodynamic tables
+  linearize        trim and linear model at a flight condition
+  run FILE         an open-loop time history from a scenario file
+  serve            the simulated aircraft as its own process over UDP (SITL)
+
+examples:
+  {cmd} aero coeffs --alpha 3 --mach 0.45 --alt 5000
+  {cmd} serve --lockstep --port 14560
+
+Installed with pip, the same commands are src-sim and src-flightsw (python -m
+sim and python -m flightsw from a checkout)."""
+
+
+def _command() -> str:
+    import os
+
+    base = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else ""
+    return "src-sim" if base.startswith("src-sim") else "python -m sim"
 
 
 def _aero_coeffs(argv: list[str]) -> int:
@@ -83,7 +105,8 @@ def _aero_coeffs(argv: list[str]) -> int:
 def _aero(argv: list[str]) -> int:
     cmds = ("build", "vlm", "coeffs", "plot")
     if not argv or argv[0] not in cmds:
-        print(f"usage: python -m sim aero {{{','.join(cmds)}}} ...", file=sys.stderr)
+        print(f"usage: {_command()} aero {{{','.join(cmds)}}} ... (see {_command()} --help)",
+              file=sys.stderr)
         return 2
     cmd, rest = argv[0], argv[1:]
     if cmd == "build":
@@ -104,18 +127,23 @@ def _aero(argv: list[str]) -> int:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     cmds = ("aero", "linearize", "run", "serve")
-    if not argv or argv[0] in ("-h", "--help") or argv[0] not in cmds:
-        print(__doc__.strip())
-        return 0 if argv and argv[0] in ("-h", "--help") else 2
-    cmd, rest = argv[0], argv[1:]
+    cmd = _command()
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(HELP.format(cmd=cmd))
+        return 0 if argv else 2
+    if argv[0] not in cmds:
+        print(f"{cmd}: unknown command {argv[0]!r}; expected one of: {', '.join(cmds)} "
+              f"(see {cmd} --help)", file=sys.stderr)
+        return 2
+    name, rest = argv[0], argv[1:]
     try:
-        if cmd == "aero":
+        if name == "aero":
             return _aero(rest)
-        if cmd == "linearize":
+        if name == "linearize":
             from sim.linearize import main_linearize
 
             return main_linearize(rest)
-        if cmd == "run":
+        if name == "run":
             from sim.model import main_run
 
             return main_run(rest)
@@ -128,3 +156,6 @@ def main(argv: list[str] | None = None) -> int:
     except FileNotFoundError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"{cmd} {name}: interrupted", file=sys.stderr)
+        return 130

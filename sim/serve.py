@@ -21,6 +21,7 @@ aerodynamic model).
 from __future__ import annotations
 
 import argparse
+import errno
 import math
 import os
 import select
@@ -398,63 +399,148 @@ def _warm_up(sim: Any) -> None:
     sim.reset()
 
 
+SERVE_DESCRIPTION = """\
+Serve the simulated aircraft over UDP on 127.0.0.1 (software in the loop).
+
+One flight-software client at a time (python -m flightsw run --config sitl, or
+python -m flightsw sitl, which starts its own server). The first line on
+stdout is "listening 127.0.0.1:PORT mode=... dt=..."; messages and, at exit,
+the statistics go to stderr. The wire protocol is docs/wire.md.
+
+  --lockstep   each command from the client steps the simulation once (dt);
+               deterministic, as fast as both processes allow (the default)
+  --realtime   the simulation runs on the wall clock times --speed and sends
+               its state after every step
+
+Ctrl-C or SIGTERM stops it (exit code 0)."""
+
+TURBULENCE_LEVELS = ("none", "light", "moderate", "severe")  # sim/turbulence.py LEVELS
+
+
+def _finite(kind: str, lo: float, lo_ok: bool) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not math.isfinite(v) or v < lo or (v == lo and not lo_ok):
+            rel = ">=" if lo_ok else ">"
+            raise argparse.ArgumentTypeError(f"expected a finite {kind} {rel} {lo:g}, "
+                                             f"got {text!r}")
+        return v
+
+    return parse
+
+
+def _int_in(lo: int, hi: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            v = lo - 1
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"expected an integer {lo}..{hi}, got {text!r}")
+        return v
+
+    return parse
+
+
+class _Parser(argparse.ArgumentParser):
+    """One-line errors, exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     """Arguments of ``sim serve`` (``sim/cli.py`` can pass its sub-parser)."""
     from flightsw.hal.config import load_sitl_config
 
     cfg = load_sitl_config()
-    p = parser or argparse.ArgumentParser(prog="python -m sim serve",
-                                          description=__doc__.splitlines()[0])
-    p.add_argument("--port", type=int, default=cfg.port,
-                   help=f"UDP port on 127.0.0.1 (0: any free port; default {cfg.port})")
+    p = parser or _Parser(prog=f"{_command()} serve", description=SERVE_DESCRIPTION,
+                          formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--port", type=_int_in(0, 65535), default=cfg.port,
+                   help=f"UDP port on 127.0.0.1 (0: any free port; default {cfg.port}, "
+                        "config/hal/sitl.yaml)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--lockstep", dest="mode", action="store_const", const="lockstep",
-                   help="step once per ACTUATORS message (default)")
+                   help="step once per command from the client (default)")
     g.add_argument("--realtime", dest="mode", action="store_const", const="realtime",
                    help="pace at wall-clock rate times --speed")
     p.set_defaults(mode=cfg.mode)
-    p.add_argument("--speed", type=float, default=cfg.server_speed,
-                   help="real time: sim seconds per wall second")
-    p.add_argument("--airframe", default="default", help="airframe config name or path")
-    p.add_argument("--turbulence", default="none", help="turbulence level (sim.model)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--dt", type=float, default=cfg.server_dt_s, help="step, s")
+    p.add_argument("--speed", type=_finite("factor", 0.0, False), default=cfg.server_speed,
+                   metavar="X", help="real time: simulated seconds per wall second")
+    p.add_argument("--airframe", default="default", metavar="NAME|FILE",
+                   help="airframe: config/airframe/NAME.yaml or a file (default: default)")
+    p.add_argument("--turbulence", default="none", choices=TURBULENCE_LEVELS,
+                   help="Dryden turbulence level (default: none)")
+    p.add_argument("--seed", type=_int_in(0, 0xFFFFFFFF), default=0, metavar="N",
+                   help="turbulence seed, 0..4294967295 (default 0)")
+    p.add_argument("--dt", type=_finite("step in seconds", 0.0, False), default=cfg.server_dt_s,
+                   metavar="S", help=f"simulation step, s (default {cfg.server_dt_s:g})")
     p.add_argument("--fake", action="store_true",
                    help="serve a toy simulator (tests; no aerodynamic model)")
-    p.add_argument("--idle-exit", type=float, default=0.0, metavar="S",
-                   help="exit after S seconds without a datagram (0: never)")
+    p.add_argument("--idle-exit", type=_finite("number of seconds", 0.0, True), default=0.0,
+                   metavar="S", help="exit after S seconds without a datagram (0: never)")
     return p
 
 
+def _command() -> str:
+    base = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else ""
+    return "src-sim" if base.startswith("src-sim") else "python -m sim"
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``python -m sim serve``; returns the exit status."""
+    """Entry point of ``python -m sim serve``; returns the exit status.
+
+    0 after a stop (Ctrl-C, SIGTERM, idle exit); 2 for a bad argument or
+    config, or a port in use (one line on stderr, before anything is built).
+    """
     from flightsw.hal.config import load_sitl_config
 
     args = build_parser().parse_args(argv)
-    if args.dt <= 0 or args.speed <= 0:
-        print("sim serve: --dt and --speed must be > 0", file=sys.stderr)
-        return 2
+    prog = f"{_command()} serve"
+    stopping: list[int] = []
+    server: SimServer | None = None
+
+    def _stop(signum: int, frame: Any) -> None:
+        # before the server exists: end the start-up (no traceback); after: stop serving
+        stopping.append(signum)
+        if server is None:
+            raise SystemExit(0)
+        server.stop()
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
     cfg = load_sitl_config()
-    sim = _make_sim(args)
-    _warm_up(sim)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", args.port))
+    try:
+        # the port first: a port in use fails at once, before the model is built
+        sock.bind(("127.0.0.1", args.port))
+    except OSError as exc:
+        sock.close()
+        why = ("is in use (another simulator serving? choose --port, or 0 for any free port)"
+               if exc.errno == errno.EADDRINUSE else f"cannot be bound: {exc.strerror}")
+        print(f"{prog}: port {args.port} on 127.0.0.1 {why}", file=sys.stderr)
+        return 2
+    try:
+        sim = _make_sim(args)
+        _warm_up(sim)
+    except BaseException:
+        sock.close()
+        raise
     mode = Mode.LOCKSTEP if args.mode == "lockstep" else Mode.REALTIME
     server = SimServer(sim, sock, mode, speed=args.speed,
                        client_timeout_s=cfg.server_client_timeout_s,
                        idle_exit_s=args.idle_exit)
-
-    def _term(signum: int, frame: Any) -> None:
+    if stopping:
         server.stop()
-
-    signal.signal(signal.SIGTERM, _term)
     port = sock.getsockname()[1]
     # First stdout line is machine-readable: tests started with --port 0 read it.
     print(f"listening 127.0.0.1:{port} mode={args.mode} dt={sim.dt}", flush=True)
     try:
-        server.serve()
-    except KeyboardInterrupt:
-        pass
+        if not stopping:
+            server.serve()
     finally:
         server.say_bye()
         sock.close()
