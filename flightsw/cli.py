@@ -1,42 +1,100 @@
-"""``python -m flightsw``: scenarios, SITL flights and the flight software.
+"""``python -m flightsw`` (installed as ``src-flightsw``): dispatch to a command.
 
-Subcommands::
-
-    flightsw scenario NAME [--arch A] [--actuators M] [--turbulence L] [--seed N]
-                           [--turbulence-start stationary|rest] [--json] [--plot DIR]
-    flightsw scenario --list
-    flightsw sitl [--mission FILE] [--lockstep|--realtime] [--speed X] [--duration S]
-                  [--out DIR]
-    flightsw run --config FILE
+Each command lives with its module and is imported only when it runs, so
+``--help`` stays fast. User errors end in one line and exit code 2
+(docs/launchers.md).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
+import importlib
+import importlib.util
 import sys
 
+from flightsw.launch import (
+    EXIT_UNAVAILABLE,
+    EXIT_USAGE,
+    TURBULENCE_LEVELS,
+    Parser,
+    Unavailable,
+    UsageError,
+    command_name,
+    seconds,
+    seed,
+)
 from sim.config import ConfigError
 
+# name -> (module, function, one line for the help); a command whose module is
+# not in this checkout is left out of the help and refused
+COMMANDS = {
+    "scenario": ("flightsw.cli", "scenario_main",
+                 "fly a closed-loop scenario in this process (the README's figures)"),
+    "sitl": ("flightsw.sitl", "main",
+             "fly the flight software against the simulator in its own process"),
+    "run": ("flightsw.app", "main",
+            "run the flight software on the binding its config names (SITL or hardware)"),
+    "log": ("flightsw.flightlog.cli", "main",
+            "summarise a flight log or export it as CSV (a file, or a run's --out folder)"),
+    "schedule": ("flightsw.schedule_cli", "main",
+                 "build or check the gain schedule the flight software loads"),
+}
 
-def _scenario(argv: list[str]) -> int:
+HELP = """\
+The SRC flight software: scenarios, software-in-the-loop flights, the flight software.
+
+usage: {cmd} COMMAND [options]
+       {cmd} COMMAND --help      what a command does and its options
+
+commands:
+{commands}
+
+examples:
+  {cmd} sitl --out out/sitl           fly the default mission against the simulator
+  {cmd} scenario --list               the closed-loop scenarios
+  {cmd} scenario hold --turbulence moderate --seed 2
+  {cmd} run --config sitl             the flight software alone, connecting to a
+                                      simulator started with: {sim} serve
+
+Installed with pip, the same commands are src-flightsw and src-sim (python -m
+flightsw and python -m sim from a checkout). Details: docs/launchers.md."""
+
+
+def _available(name: str) -> bool:
+    module = COMMANDS[name][0]
+    try:
+        return importlib.util.find_spec(module) is not None
+    except ImportError:
+        return False
+
+
+def help_text() -> str:
+    cmd = command_name()
+    rows = "\n".join(f"  {n:10s} {d}" for n, (_, _, d) in COMMANDS.items() if _available(n))
+    sim = "src-sim" if cmd == "src-flightsw" else "python -m sim"
+    return HELP.format(cmd=cmd, commands=rows, sim=sim)
+
+
+def scenario_main(argv: list[str]) -> int:
+    """``flightsw scenario``: one closed-loop scenario in-process."""
     from flightsw.control.schedule import ARCHS
-    from flightsw.scenario import TURBULENCE, fly, load_scenario, scenario_names
-    from sim.model import TURBULENCE_STARTS
+    from flightsw.scenario import fly, load_scenario, scenario_names
 
-    ap = argparse.ArgumentParser(prog="python -m flightsw scenario",
-                                 description="Fly a closed-loop scenario in-process.")
+    ap = Parser(prog=f"{command_name()} scenario",
+                description="Fly a closed-loop scenario in this process: the flight software's "
+                            "chain on the\nin-process simulator, with the scenario's mission, "
+                            "start and metrics\n(config/scenarios/).")
     ap.add_argument("name", nargs="?", help="scenario name (see --list) or YAML file")
     ap.add_argument("--list", action="store_true", help="list the scenarios")
     ap.add_argument("--arch", default="lq-alloc", choices=ARCHS)
     ap.add_argument("--actuators", default="realistic", choices=("instant", "realistic"))
-    ap.add_argument("--turbulence", default="none", choices=TURBULENCE)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--turbulence-start", choices=TURBULENCE_STARTS, default=None,
+    ap.add_argument("--turbulence", default="none", choices=TURBULENCE_LEVELS)
+    ap.add_argument("--seed", type=seed, default=0, metavar="N", help="turbulence seed")
+    ap.add_argument("--turbulence-start", choices=("stationary", "rest"), default=None,
                     help="Dryden filters at rest at t = 0 (the thesis' Simulink blocks) or "
                          "stationary (the aircraft starts inside a gust); default: the "
                          "scenario's")
-    ap.add_argument("--duration", type=float, default=None, help="override, s")
+    ap.add_argument("--duration", type=seconds, default=None, metavar="S",
+                    help="simulated seconds (default: the scenario's)")
     ap.add_argument("--resolve", action="store_true",
                     help="online re-design when the flight condition moves (off the control path)")
     ap.add_argument("--json", action="store_true", help="print the metrics as JSON")
@@ -59,7 +117,9 @@ def _scenario(argv: list[str]) -> int:
         m["plots"] = plot_flight(res["log"], a.plot, f"{scn.name}-{a.arch}-{a.actuators}"
                                  f"-{a.turbulence}", title=scn.description)
     if a.json:
-        print(json.dumps(m, indent=2))
+        from flightsw.launch import clean_json, dumps
+
+        print(dumps(clean_json(m)[0]))
     else:
         for k, v in m.items():
             print(f"{k:28s} {v}")
@@ -67,25 +127,33 @@ def _scenario(argv: list[str]) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python -m flightsw`` / ``src-flightsw``; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    cmds = ("scenario", "sitl", "run")
-    if not argv or argv[0] in ("-h", "--help") or argv[0] not in cmds:
-        print(__doc__.strip())
-        return 0 if argv and argv[0] in ("-h", "--help") else 2
-    cmd, rest = argv[0], argv[1:]
+    cmd = command_name()
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(help_text())
+        return 0 if argv else EXIT_USAGE
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS or not _available(name):
+        known = ", ".join(n for n in COMMANDS if _available(n))
+        print(f"{cmd}: unknown command {name!r}; expected one of: {known} "
+              f"(see {cmd} --help)", file=sys.stderr)
+        return EXIT_USAGE
+    module, fn, _ = COMMANDS[name]
     try:
-        if cmd == "scenario":
-            return _scenario(rest)
-        if cmd == "sitl":
-            from flightsw.sitl import main as sitl_main
+        run = getattr(importlib.import_module(module), fn)
+        return int(run(rest) or 0)
+    except (ConfigError, UsageError) as exc:
+        print(f"{cmd} {name}: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except Unavailable as exc:
+        print(f"{cmd} {name}: {exc}", file=sys.stderr)
+        return EXIT_UNAVAILABLE
+    except KeyboardInterrupt:
+        print(f"{cmd} {name}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        # e.g. piped into head: nothing more to say, and nothing to say it to
+        sys.stderr.close()
+        return 0
 
-            return sitl_main(rest)
-        from flightsw.app import main as run_main
-
-        return run_main(rest)
-    except ConfigError as exc:
-        print(f"config error: {exc}", file=sys.stderr)
-        return 2
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
