@@ -1,26 +1,92 @@
 """``python -m flightsw sitl``: the simulator as its own process, the flight software on SITL.
 
-Starts ``python -m sim serve`` on a free loopback port, connects the SITL HAL,
-runs the fixed-rate executive with the control chain (nav input, guidance,
-controller, allocator, actuator output), telemetry and health as tasks, flies
-the mission, stops both cleanly and writes a log, plots and a summary.
+Checks every argument and config first, then builds the flight software
+(:class:`flightsw.vehicle.FlightApp`), starts ``python -m sim serve`` on a free
+loopback port, connects the SITL HAL, arms, flies the mission on the executive,
+stops both and writes the summary, the log and plots. What a user sees of it
+(help, progress, errors, signals, exit codes, the summary's fields) is
+documented in docs/launchers.md.
 """
 
 from __future__ import annotations
 
-import argparse
 import gc
-import json
 import os
+import select
 import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from flightsw.vehicle import FlightApp, summarise
-from sim.config import Section, load_yaml, resolve_config
+from flightsw.launch import (
+    EXIT_FLIGHT,
+    EXIT_OK,
+    EXIT_UNAVAILABLE,
+    EXIT_USAGE,
+    JITTER_NOTES,
+    TURBULENCE_LEVELS,
+    FlightWatch,
+    Interrupted,
+    Parser,
+    Progress,
+    StopSignals,
+    Unavailable,
+    UsageError,
+    app_kwargs,
+    check_flight_inputs,
+    clean_json,
+    command_name,
+    dumps,
+    engage,
+    final_mode,
+    flight_summary,
+    int_range,
+    load_flight_config,
+    out_dir,
+    seconds,
+    seed,
+    speed,
+    telemetry_arrays,
+)
+from sim.config import ConfigError
+
+NAME = "flightsw sitl"
+#: wall seconds to wait for the simulator's "listening" line (a cold numba cache
+#: compiles the model first)
+SERVER_START_TIMEOUT_S = 300.0
+
+DESCRIPTION = """\
+Fly the flight software against the simulated aircraft (software in the loop).
+
+The simulator runs as its own process (python -m sim serve, on a free loopback
+port). Every argument and config is checked first; then the flight software is
+built (gain schedule, control chain), the simulator started, the link
+connected, the aircraft armed and the mission flown. Into --out go:
+
+  summary.json          the flight in figures (every field: docs/launchers.md)
+  flight_log.npz        telemetry at the telemetry rate
+  executive_stats.json  task times, slips, events of the executive
+  sitl_*.png            plots (not with --no-plots)
+
+Lockstep (the default) steps the simulator once per control tick, as fast as
+the machine allows; --realtime paces it on the wall clock.
+
+Ctrl-C or SIGTERM ends the flight early: the simulator is stopped, and the
+summary and log are still written."""
+
+EPILOG = """\
+examples:
+  {cmd} sitl --out out/sitl
+  {cmd} sitl --mission config/missions/thesis_turn.yaml --turbulence light --seed 3
+  {cmd} sitl --realtime --duration 60
+
+exit codes: 0 flown; 1 the flight ended in a latched fault (failsafe) or the arm
+was refused; 2 a bad argument, config or mission (nothing was started);
+3 the simulator did not start or went away; 130 stopped by Ctrl-C, 143 by
+SIGTERM (summary and log written)."""
 
 
 def _cpu_times() -> dict[int, tuple[int, int]]:
@@ -123,115 +189,300 @@ def _hold_dma_latency(us: int) -> int | None:
         return None
 
 
-def _start_server(args) -> tuple[subprocess.Popen, int]:
-    cmd = [sys.executable, "-m", "sim", "serve", "--port", "0",
-           "--realtime" if args.realtime else "--lockstep", "--speed", str(args.speed),
-           "--turbulence", args.turbulence, "--seed", str(args.seed), "--idle-exit", "30"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
-    line = proc.stdout.readline()
-    if not line.startswith("listening"):
-        proc.kill()
-        raise RuntimeError(f"simulator did not start: {line!r}")
-    port = int(line.split()[1].rsplit(":", 1)[1])
-    return proc, port
+def build_parser(prog: str | None = None) -> Parser:
+    """The arguments of ``flightsw sitl``."""
+    from flightsw.executive import add_stats_argument
 
-
-def main(argv: list[str] | None = None) -> int:
-    from flightsw.executive import Executive, add_stats_argument, load_executive_config
-    from flightsw.hal.config import load_sitl_config
-    from flightsw.hal.sitl import SitlHal
-
-    ap = argparse.ArgumentParser(prog="python -m flightsw sitl", description=__doc__)
-    ap.add_argument("--config", default="sitl", help="flight config (config/flight/NAME.yaml)")
-    ap.add_argument("--mission", default=None, help="mission YAML or name (default: config's)")
+    cmd = command_name()
+    ap = Parser(prog=prog or f"{cmd} sitl", description=DESCRIPTION,
+                epilog=EPILOG.format(cmd=cmd))
+    ap.add_argument("--config", default="sitl", metavar="NAME|FILE",
+                    help="flight config: config/flight/NAME.yaml or a file (default: sitl)")
+    ap.add_argument("--mission", default=None, metavar="NAME|FILE",
+                    help="mission: config/missions/NAME.yaml or a file (default: the config's)")
     g = ap.add_mutually_exclusive_group()
-    g.add_argument("--lockstep", action="store_true", default=True)
-    g.add_argument("--realtime", action="store_true")
-    ap.add_argument("--speed", type=float, default=1.0, help="real time: sim s per wall s")
-    ap.add_argument("--duration", type=float, default=None, help="s (default: the mission)")
-    ap.add_argument("--turbulence", default="none")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default="out/sitl", help="folder for log, plots, summary")
-    ap.add_argument("--no-plots", action="store_true")
-    ap.add_argument("--rt-priority", type=int, default=0, metavar="N",
-                    help="run both processes SCHED_FIFO at priority N (0: normal scheduling)")
-    ap.add_argument("--cpu-dma-latency", type=int, default=-1, metavar="US",
+    g.add_argument("--lockstep", action="store_true", default=True,
+                   help="step the simulator once per tick, as fast as possible (default)")
+    g.add_argument("--realtime", action="store_true",
+                   help="pace the simulator on the wall clock (times --speed)")
+    ap.add_argument("--speed", type=speed, default=1.0, metavar="X",
+                    help="real time: simulated seconds per wall second (default 1)")
+    ap.add_argument("--duration", type=seconds, default=None, metavar="S",
+                    help="simulated seconds to fly (default: the mission and 5 s of hold)")
+    ap.add_argument("--turbulence", default="none", choices=TURBULENCE_LEVELS,
+                    help="Dryden turbulence level (default: none)")
+    ap.add_argument("--seed", type=seed, default=0, metavar="N",
+                    help="turbulence seed, 0..4294967295 (default 0)")
+    ap.add_argument("--out", default="out/sitl", metavar="DIR",
+                    help="folder for summary, log, statistics and plots (default: out/sitl)")
+    ap.add_argument("--no-plots", action="store_true", help="do not draw the plots")
+    ap.add_argument("--progress", type=float, default=10.0, metavar="S",
+                    help="a progress line every S wall seconds while flying (0: none; "
+                         "default 10)")
+    ap.add_argument("--rt-priority", type=int_range(0, 99), default=0, metavar="N",
+                    help="run both processes SCHED_FIFO at priority N (needs privileges; "
+                         "0: normal scheduling, the default)")
+    ap.add_argument("--cpu-dma-latency", type=int_range(-1, 100000), default=-1, metavar="US",
                     help="hold /dev/cpu_dma_latency at US microseconds during the run "
                          "(0: idle CPUs poll; -1: leave the system alone, the default)")
-    ap.add_argument("--cpu", default="auto",
-                    help="pin both processes to one CPU: auto (the idlest CPU, lockstep only), "
-                         "none, or a CPU number")
+    ap.add_argument("--cpu", default="auto", metavar="auto|none|N",
+                    help="pin both processes to one CPU: auto (the idlest, lockstep only; "
+                         "the default), none, or a CPU number")
     add_stats_argument(ap)
-    a = ap.parse_args(argv)
-    path = resolve_config(a.config, "flight")
-    cfg = Section(load_yaml(path), path)
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    affinity = _pin(a)
-    qos_fd = _hold_dma_latency(a.cpu_dma_latency)
-    rt_error = _set_rt_priority(a.rt_priority)
-    if rt_error:
-        print(f"flightsw sitl: {rt_error}; normal scheduling", file=sys.stderr)
-    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
-    proc, port = _start_server(a)
-    wall0 = time.monotonic()
+    return ap
+
+
+class Plan:
+    """Everything checked before anything starts."""
+
+    def __init__(self, a: Any):
+        from flightsw.executive import load_executive_config
+        from flightsw.hal.config import load_sitl_config
+        from flightsw.mission_check import load_flight_envelope
+
+        if not (a.progress >= 0 and a.progress < float("inf")):
+            raise UsageError(f"--progress {a.progress}: expected a finite number of "
+                             "seconds >= 0")
+        if a.cpu not in ("auto", "none"):
+            allowed = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
+                else []
+            if not a.cpu.isdigit() or (allowed and int(a.cpu) not in allowed):
+                raise UsageError(f"--cpu {a.cpu}: expected auto, none or one of the CPUs "
+                                 f"this process may use {allowed}")
+        envelope = load_flight_envelope()
+        self.cfg = load_flight_config(a.config, envelope)
+        self.airframe, self.mission = check_flight_inputs(self.cfg, a.mission)
+        self.mission_arg = a.mission
+        self.sitl_cfg = load_sitl_config()
+        self.exe_cfg = load_executive_config()
+        self.out = out_dir(a.out)
+        self.stats_path = Path(a.stats_json) if a.stats_json else self.out / \
+            "executive_stats.json"
+        if not self.stats_path.parent.is_dir():
+            raise UsageError(f"--stats-json {a.stats_json}: no such folder "
+                             f"{self.stats_path.parent}")
+        self.log_dir = self.out / "log"
+        self.duration = a.duration if a.duration is not None else self.mission.duration_s + 5.0
+
+
+def _spawn_server(a: Any) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "sim", "serve", "--port", "0",
+           "--realtime" if a.realtime else "--lockstep", "--speed", repr(a.speed),
+           "--turbulence", a.turbulence, "--seed", str(a.seed), "--idle-exit", "30"]
     try:
-        hal = SitlHal(load_sitl_config(), port=port)
-        # Build (and warm up) the flight software before connecting: in real
-        # time the server starts stepping at our HELLO.
-        app = FlightApp(hal, cfg, a.mission)
-        app.warm_up()
-        hal.connect()
-        duration = a.duration if a.duration is not None else app.mission.duration_s + 5.0
-        exe = Executive(hal, load_executive_config())
-        app.bind(exe)
-        hal.arm()
-        gc.collect()
-        gc.freeze()  # start-up objects out of the collector's way during the flight
-        stats_path = a.stats_json or str(out / "executive_stats.json")
-        stats = exe.run(duration_s=duration, stats_json=stats_path)
-        # the executive disarms at the end of its run: that is the normal stop
-        failsafe = (bool(hal.in_failsafe) and hal.failsafe_reason != "disarmed",
-                    hal.failsafe_reason)
-        hal.close()  # outputs to failsafe on the way out, as on any stop
-    finally:
+        # Its own session: a Ctrl-C at the terminal reaches us only, and we
+        # stop the flight before we stop the simulator (not both at once).
+        return subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True,
+                                start_new_session=True)
+    except OSError as exc:
+        raise Unavailable(f"cannot start the simulator ({' '.join(cmd[:4])}): "
+                          f"{exc.strerror}") from None
+
+
+def _wait_listening(proc: subprocess.Popen, timeout_s: float) -> int:
+    """The port from the server's first line ``listening HOST:PORT ...``."""
+    t_end = time.monotonic() + timeout_s
+    line = ""
+    while time.monotonic() < t_end:
+        r, _, _ = select.select([proc.stdout], [], [], 0.5)
+        if r:
+            line = proc.stdout.readline()
+            break
+        if proc.poll() is not None:
+            break
+    if not line.startswith("listening"):
+        rc = proc.poll()
+        why = (f"exited with code {rc} (its message is above)" if rc is not None
+               else f"did not say it was listening within {timeout_s:.0f} s")
+        raise Unavailable(f"the simulator (python -m sim serve) {why}")
+    return int(line.split()[1].rsplit(":", 1)[1])
+
+
+def _stop_server(proc: subprocess.Popen | None) -> int | None:
+    if proc is None:
+        return None
+    if proc.poll() is None:
         proc.terminate()
         try:
             proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
             proc.kill()
-        if affinity is not None:
-            os.sched_setaffinity(0, affinity)
-        if qos_fd is not None:
-            os.close(qos_fd)
-        if a.rt_priority > 0 and not rt_error:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-        gc.unfreeze()
-    wall = time.monotonic() - wall0
-    log = app.trimmed_log()
-    np.savez_compressed(out / "flight_log.npz", **log)
-    summary = summarise(log, app.af)
+            proc.wait()
+    if proc.stdout is not None:
+        proc.stdout.close()
+    return proc.returncode
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``flightsw sitl``; returns the exit status (docs/launchers.md)."""
+    wall0 = time.monotonic()
+    a = build_parser().parse_args(argv)
+    progress = Progress(NAME)
+    try:
+        plan = Plan(a)
+    except (ConfigError, UsageError) as exc:
+        print(f"{NAME}: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    return _fly(a, plan, progress, wall0)
+
+
+def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
+    from flightsw.executive import Executive
+    from flightsw.hal.base import HalError
+    from flightsw.hal.sitl import SitlHal
+    from flightsw.vehicle import FlightApp
+
+    proc = hal = app = exe = stats = watch = None
+    refused: str | None = None
+    flight_wall0 = None
+    error: tuple[int, str] | None = None
+    sig = StopSignals()
+    affinity = qos_fd = cpus = None
+    rt_error = None
+    with sig:
+        try:
+            affinity = _pin(a)
+            qos_fd = _hold_dma_latency(a.cpu_dma_latency)
+            rt_error = _set_rt_priority(a.rt_priority)
+            if rt_error:
+                progress.say(f"{rt_error}; normal scheduling")
+            cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+            # The port is the server's choice (set below): build (and warm up)
+            # the flight software before the simulator starts, so nothing of
+            # it runs on a failed build, and before connecting: in real time
+            # the server starts stepping at our HELLO.
+            hal = SitlHal(plan.sitl_cfg, port=0)
+            with progress.step("building the flight software (gain schedule, control chain)",
+                               "flight software built"):
+                app = FlightApp(hal, plan.cfg, plan.mission_arg, **app_kwargs(log_dir=plan.log_dir))
+            with progress.step("warming up the control chain", "warmed up"):
+                app.warm_up()
+            with progress.step("starting the simulator", "simulator listening"):
+                proc = _spawn_server(a)
+                port = _wait_listening(proc, SERVER_START_TIMEOUT_S)
+            progress.say(f"simulator pid {proc.pid} on 127.0.0.1:{port}")
+            hal.addr = (hal.addr[0], port)
+            with progress.step("connecting to the simulator", "connected"):
+                hal.connect()
+            exe = Executive(hal, plan.exe_cfg)
+            app.bind(exe)
+            refused = engage(app, hal)
+            if refused is None:
+                gc.collect()
+                gc.freeze()  # start-up objects out of the collector's way during the flight
+                sig.attach(exe.stop)
+                progress.say(f"flying '{plan.mission.name}' for {plan.duration:.0f} s "
+                             f"({'real time' if a.realtime else 'lockstep'}); Ctrl-C stops")
+                flight_wall0 = time.monotonic()
+                watch = FlightWatch(progress, hal.time_s, plan.duration, exe.stop,
+                                    a.progress, proc, lambda: final_mode(app))
+                with watch:
+                    stats = exe.run(duration_s=plan.duration, stats_json=plan.stats_path)
+                sig.detach()
+            else:
+                progress.say(f"arm refused: {refused}")
+        except Interrupted as exc:
+            if flight_wall0 is None:
+                error = (128 + exc.signum, f"stopped by {exc} before the flight started; "
+                         "nothing was flown")
+        except Unavailable as exc:
+            error = (EXIT_UNAVAILABLE, str(exc))
+        except HalError as exc:
+            error = (EXIT_UNAVAILABLE, f"{exc} (did the simulator start? its messages are "
+                     "above)")
+        except ConfigError as exc:
+            error = (EXIT_USAGE, str(exc))
+        finally:
+            flight_wall = time.monotonic() - flight_wall0 if flight_wall0 is not None else 0.0
+            faulted = (bool(getattr(hal, "faulted", hal.in_failsafe
+                                    and hal.failsafe_reason != "disarmed")),
+                       hal.failsafe_reason) if hal is not None else (False, None)
+            try:
+                close = getattr(app, "close", None)
+                if callable(close):
+                    close()  # flushes and closes the flight log
+            finally:
+                if hal is not None:
+                    hal.close()  # outputs to failsafe on the way out, as on any stop
+                sim_rc = _stop_server(proc)
+                if affinity is not None:
+                    os.sched_setaffinity(0, affinity)
+                if qos_fd is not None:
+                    os.close(qos_fd)
+                if a.rt_priority > 0 and not rt_error:
+                    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+                gc.unfreeze()
+    if error is not None:
+        print(f"{NAME}: {error[1]}", file=sys.stderr)
+        return error[0]
+    if flight_wall0 is None and refused is None:
+        return EXIT_FLIGHT  # pragma: no cover - every early exit sets error
+    stopped_by = sig.name
+    if stopped_by is None and watch is not None and watch.sim_exit is not None:
+        stopped_by = "simulator exited"
+    if stats is None and flight_wall0 is not None:
+        stats = exe.stats() if exe is not None else {}
+    summary = _summary(a, plan, app, hal, stats or {}, faulted, stopped_by, refused,
+                       cpus, rt_error, qos_fd, wall0, flight_wall0, flight_wall, sim_rc)
+    text = dumps(summary)
+    (plan.out / "summary.json").write_text(text + "\n")
+    print(text)
+    if stopped_by is not None and sig.exit_code is not None:
+        progress.say(f"stopped by {stopped_by}; summary and log written to {plan.out}")
+        return sig.exit_code
+    if stopped_by == "simulator exited":
+        return EXIT_UNAVAILABLE
+    if refused is not None or summary["failsafe_during_flight"]:
+        return EXIT_FLIGHT
+    return EXIT_OK
+
+
+def _summary(a: Any, plan: Plan, app: Any, hal: Any, stats: dict, faulted: tuple,
+             stopped_by: str | None, refused: str | None, cpus: Any, rt_error: str | None,
+             qos_fd: Any, wall0: float, flight_wall0: float | None, flight_wall: float,
+             sim_rc: int | None) -> dict[str, Any]:
+    log = telemetry_arrays(app, plan.log_dir)
+    np.savez_compressed(plan.out / "flight_log.npz", **log)
+    summary = flight_summary(app, log)
+    lockstep = not a.realtime
+    sim_time = stats.get("sim_time_s", 0.0)
+    loop_wall = stats.get("wall_time_s", flight_wall)
     summary.update({
-        "mission": app.mission.name, "arch": app.arch, "mode": "realtime" if a.realtime
-        else "lockstep", "wall_time_s": wall,
-        "realtime_factor": summary["duration_s"] / wall if wall > 0 else 0.0,
-        "executive": {k: stats[k] for k in ("ticks", "slips", "jitter_us", "wall_time_s",
-                                            "sim_time_s") if k in stats},
+        "mission": app.mission.name, "mission_file": app.mission.source, "arch": app.arch,
+        "sitl_mode": "lockstep" if lockstep else "realtime",
+        "final_mode": final_mode(app),
+        "stopped_by": stopped_by,
+        "arm_refused": refused,
+        "wall_time_s": time.monotonic() - wall0,
+        "startup_wall_s": (flight_wall0 - wall0) if flight_wall0 is not None else None,
+        "realtime_factor": sim_time / loop_wall if loop_wall > 0 else None,
+        "executive": {
+            "ticks": stats.get("ticks", 0),
+            "slips": stats.get("slips", 0),
+            "sim_time_s": sim_time,
+            "loop_wall_s": loop_wall,
+            "jitter_us": None if lockstep else stats.get("jitter_us"),
+            "jitter_note": JITTER_NOTES[lockstep],
+        },
         "hal": {"exchanges": hal.exchanges, "exchange_s": hal.exchange_s,
                 "resends": hal.resends, "link_losses": hal.link_losses},
+        "simulator_exit_code": sim_rc,
+        "files": {"flight_log": plan.log_dir.name + "/", "telemetry": "flight_log.npz",
+                  "executive_stats": str(plan.stats_path)},
         "cpus": cpus,
         "rt_priority": a.rt_priority if not rt_error else 0,
         "cpu_dma_latency_us": a.cpu_dma_latency if qos_fd is not None else None,
-        "failsafe_during_flight": failsafe[0],
-        "failsafe_reason": failsafe[1] if failsafe[0] else None,
+        "failsafe_during_flight": faulted[0],
+        "failsafe_reason": faulted[1] if faulted[0] else None,
     })
-    if not a.no_plots:
+    if not a.no_plots and log["t"].size > 1:
         try:
             from flightsw.plots import plot_flight
 
-            summary["plots"] = plot_flight(log, out, "sitl", title=f"SITL: {app.mission.name}")
+            summary["plots"] = plot_flight(log, plan.out, "sitl",
+                                           title=f"SITL: {app.mission.name}")
         except ImportError:
             summary["plots"] = "matplotlib not installed (pip install '.[plot]')"
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(json.dumps(summary, indent=2))
-    return 0 if not summary["failsafe_during_flight"] else 1
+    summary, bad = clean_json(summary)
+    summary["nonfinite_fields"] = bad  # null above because the value was inf or NaN
+    return summary
