@@ -38,6 +38,7 @@ from flightsw.launch import (
     engage,
     final_mode,
     flight_summary,
+    int_range,
     load_flight_config,
     out_dir,
     seconds,
@@ -67,8 +68,8 @@ the flight log are still written into --out."""
 
 EPILOG = """\
 examples:
-  {sim} serve --lockstep &
-  {cmd} run --config sitl --duration 60
+  {sim} serve --lockstep --port 14560 &
+  {cmd} run --config sitl --duration 60 --port 14560
 
 exit codes: 0 ran to --duration; 1 the flight ended in a latched fault
 (failsafe) or the arm was refused; 2 a bad argument, config, mission or
@@ -93,6 +94,9 @@ def build_parser(prog: str | None = None) -> Parser:
     ap.add_argument("--schedule", default=None, metavar="FILE",
                     help="the built gain schedule (default: the config's schedule_file, else "
                          "out/schedule/NAME.npz)")
+    ap.add_argument("--port", type=int_range(1, 65535), default=None, metavar="N",
+                    help="hal: sitl: the simulator's UDP port on 127.0.0.1 (default: "
+                         "config/hal/sitl.yaml's)")
     ap.add_argument("--out", default="out/run", metavar="DIR",
                     help="folder for the summary, the flight log and statistics "
                          "(default: out/run)")
@@ -136,6 +140,10 @@ class Plan:
             raise UsageError(f"--stats-json {a.stats_json}: no such folder "
                              f"{self.stats_path.parent}")
         self.duration = a.duration
+        if a.port is not None and self.binding != "sitl":
+            raise UsageError(f"--port is for hal: sitl; {self.cfg.path} has hal: "
+                             f"{self.binding}")
+        self.port = a.port
 
 
 def _load_schedule(a: Any, cfg: Any) -> tuple[Path | None, Any]:
@@ -160,7 +168,7 @@ def _make_hal(plan: Plan) -> Any:
     if plan.binding == "sitl":
         from flightsw.hal.sitl import SitlHal
 
-        return SitlHal(plan.hal_cfg)
+        return SitlHal(plan.hal_cfg, port=plan.port)
     from flightsw.hal.base import HalError
     from flightsw.hal.hardware import HardwareHal
 

@@ -98,9 +98,9 @@ _LIMIT_FIELDS = ("mach_min", "mach_max", "altitude_min_m", "altitude_max_m", "al
 def load_flight_envelope() -> Envelope:
     """The vehicle's envelope from ``config/vehicle.yaml``.
 
-    Read through ``flightsw.navgate.load_envelope()`` when that loader exists
-    (the ``envelope:`` section), else through the pre-arm checks' loader
-    (``prearm.envelope``): the two must agree, one section in the end.
+    The top-level ``envelope:`` section (``flightsw.navgate.load_envelope``),
+    or while there is none the pre-arm checks' ``prearm.envelope``: one
+    envelope for the vehicle.
 
     Raises
     ------
@@ -108,15 +108,18 @@ def load_flight_envelope() -> Envelope:
         The section is missing or malformed (names the file and key).
     """
     limits: Any = None
-    source = ""
     try:
         from flightsw.navgate import load_envelope  # type: ignore[attr-defined]
     except ImportError:
         load_envelope = None
     if load_envelope is not None:
-        limits = load_envelope()
-        source = "config/vehicle.yaml envelope"
-    else:
+        try:
+            limits = load_envelope()
+            source = "config/vehicle.yaml envelope"
+        except ConfigError as exc:
+            if not (exc.key == "envelope" and exc.problem == "missing section"):
+                raise
+    if limits is None:  # the pre-arm checks' section, while it is the only one
         from flightsw.prearm import load_prearm_config
 
         limits = load_prearm_config().envelope
