@@ -18,6 +18,7 @@ groups:
   # mode: inline (after the chain, same tick), thread (worker thread, result
   # picked up later), auto (inline when the HAL is lockstep, else thread).
   telemetry: {rate_hz: 20.0, mode: auto, offset: 1}
+  flight_log: {rate_hz: 10.0, mode: auto, offset: 2}
   health: {rate_hz: 1.0, mode: auto, offset: 3}
 tasks:
   # budget_us: time budget; a run over it is an overrun.
@@ -25,11 +26,15 @@ tasks:
   # after restart_delay_s, at most max_restarts times).
   # overrun_limit: consecutive overruns that isolate the task (0: never).
   nav_input:       {group: control, order: 0, budget_us: 300.0}
-  guidance:        {group: control, order: 1, budget_us: 1000.0}
-  controller:      {group: control, order: 2, budget_us: 2000.0}
-  allocator:       {group: control, order: 3, budget_us: 500.0}
-  actuator_output: {group: control, order: 4, budget_us: 500.0}
+  commander:       {group: control, order: 1, budget_us: 200.0}
+  guidance:        {group: control, order: 2, budget_us: 1000.0}
+  controller:      {group: control, order: 3, budget_us: 2000.0}
+  allocator:       {group: control, order: 4, budget_us: 500.0}
+  actuator_output: {group: control, order: 5, budget_us: 500.0}
   telemetry:       {group: telemetry, order: 0, budget_us: 2000.0, on_error: restart,
                     max_restarts: 3, restart_delay_s: 1.0, overrun_limit: 20}
+  # every control tick's record from the ring to the flight log (flightsw/flightlog)
+  flight_log:      {group: flight_log, order: 0, budget_us: 5000.0, on_error: restart,
+                    max_restarts: 3, restart_delay_s: 1.0}
   health_report:   {group: health, order: 0, budget_us: 5000.0, on_error: restart,
                     max_restarts: 3, restart_delay_s: 2.0}

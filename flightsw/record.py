@@ -60,6 +60,7 @@ RECORD_FIELDS: tuple[tuple[str, str, tuple[int, ...], object, tuple[str, ...] | 
     ("x_ref", "<f8", (N_STATE,), _STATE_UNITS, STATE_NAMES),  # guidance reference
     ("u_cmd", "<f8", (N_ACT,), _ACT_UNITS, ACT_NAMES),  # the chain's command
     ("u_out", "<f8", (N_ACT,), _ACT_UNITS, ACT_NAMES),  # what went on the outputs
+    ("u_trim", "<f8", (N_ACT,), _ACT_UNITS, ACT_NAMES),  # the scheduled trim commands
     ("unmet", "<f8", (6,), _AXIS_UNITS, AXIS_NAMES),  # allocator demand not met
     ("health", "<u4", (), "bitmask", None),  # health word
     ("slips", "<u4", (), "1", None),  # executive counters, cumulative
@@ -70,7 +71,7 @@ RECORD_FIELDS: tuple[tuple[str, str, tuple[int, ...], object, tuple[str, ...] | 
     ("armed", "u1", (), "bool", None),
     ("nav_status", "u1", (), "enum", None),  # nav gate status code
     ("saturated", "u1", (), "bool", None),  # some allocator input held at a binding bound
-    ("_pad", "u1", (2,), "", None),  # to 488 bytes; always zero
+    ("_pad", "u1", (2,), "", None),  # to 528 bytes; always zero
 )
 
 RECORD_DTYPE = np.dtype([(n, t, s) if s else (n, t) for n, t, s, _, _ in RECORD_FIELDS])

@@ -9,17 +9,13 @@ actuator output -> one simulator step, at the simulator's dt.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from flightsw.control.schedule import ARCHS, GainSchedule, build_schedule
-from flightsw.control.weights import load_weights
+from flightsw.control.schedule import ARCHS, GainSchedule
 from sim.config import ConfigError, Section, config_dir, load_airframe, load_yaml, resolve_config
 from sim.model import TURBULENCE_STARTS
 from sim.state import NAV_ACT, NAV_ALPHA, NAV_ALT, NAV_T, NAV_THRUST, NAV_X
@@ -177,8 +173,9 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
     hal.sync()
     exe = Executive(hal, ecfg)
     app.bind(exe)
-    hal.arm()
-    ctrl = app.chain.ctrl
+    res = app.engage()  # through the commander: mission mode from the first tick
+    if not res.accepted:
+        raise RuntimeError(f"scenario {scn.name}: arming refused: {res.reason}")
     T = scn.duration_s if duration_s is None else duration_s
     n = int(round(T / scn.dt))
     # The record of tick k holds the nav the chain used (before the step its
@@ -208,13 +205,14 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
                 break
         if k == n:
             break
-        log_t[k] = nav[NAV_T]
-        log_x[k] = nav[NAV_X]
-        log_ref[k] = app.chain.x_ref
-        log_unmet[k] = ctrl.unmet
-        log_sat[k] = ctrl.saturated
+        r = app.rec  # the tick's record, as published
+        log_t[k] = r["nav"][NAV_T]
+        log_x[k] = r["nav"][NAV_X]
+        log_ref[k] = r["x_ref"]
+        log_unmet[k] = r["unmet"]
+        log_sat[k] = r["saturated"]
         if arch != "thesis-force":
-            log_flap[k] = ctrl.u_cmd[3] - ctrl.u_trim[3]
+            log_flap[k] = r["u_cmd"][3] - r["u_trim"][3]
     exe.shutdown()
     app.close()
     log = {"t": log_t[:n], "x": log_x[:n], "ref": log_ref[:n], "surfaces": log_surf[:n],

@@ -2,17 +2,48 @@
 
 One application flies the in-process scenarios, SITL and the hardware: the
 launchers (``flightsw sitl``, ``flightsw run``, ``flightsw scenario``) only
-build a HAL and start it. Tasks, in the control chain's order: nav input,
-guidance, controller, allocator, actuator output; then telemetry and health at
-their own rates (``config/executive.yaml``).
+build a HAL, hand it to :class:`FlightApp` and run the executive, so every
+flight goes through the same tick path. The control chain's tasks, in their
+order every tick (``config/executive.yaml``):
+
+``nav_input``
+    read the HAL's nav vector;
+``commander``
+    apply the mode changes asked for since the last tick (arming, modes,
+    failsafes: :mod:`flightsw.commander`) and re-anchor guidance and the
+    controller on a change, so a change is bumpless and between ticks;
+``guidance``
+    the reference at mission time (or the hold reference);
+``controller``
+    the scheduled LQ demand;
+``allocator``
+    commands inside the limits (servo and engine models, integrators);
+``actuator_output``
+    the mode's outputs to the HAL, then the tick's record is published
+    (:mod:`flightsw.record`): the one consistent snapshot that telemetry,
+    the flight log and the ground link read.
+
+Then at their own rates: ``telemetry`` (the latest record, for the link),
+``flight_log`` (every record to the log, :mod:`flightsw.flightlog`) and
+``health_report``.
+
+In ``standby`` the chain does not run: it is reset onto the measured
+actuator positions at engagement, so arming is bumpless. ``terminate`` puts
+the configured flight-termination output set on the outputs.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from pathlib import Path
+
 import numpy as np
 
+from flightsw.commander import Commander, Mode, load_commander_config
+from flightsw.prearm import load_prearm_config, run_prearm
+from flightsw.record import RecordRing, new_record
 from sim.config import Section
-from sim.state import N_NAV, NAV_ACT, NAV_ALT, NAV_MACH, NAV_T, NAV_THRUST, NAV_X
+from sim.state import N_NAV, NAV_ACT, NAV_ALT, NAV_MACH, NAV_T, NAV_X
 
 
 def load_executive_rate() -> float:
@@ -22,52 +53,139 @@ def load_executive_rate() -> float:
     return load_executive_config().base_rate_hz
 
 
-class FlightApp:
-    """The control chain and telemetry as executive tasks over a HAL."""
+@dataclass(frozen=True)
+class VehicleSpec:
+    """What the flight software is built from: airframe, control design, mission.
 
-    def __init__(self, hal, cfg: Section, mission: str | None = None, log_s: float = 3600.0):
+    Built from a flight config (:meth:`from_config`, ``config/flight/NAME.yaml``)
+    or by a scenario.
+    """
+
+    airframe: str = "default"
+    arch: str = "lq-alloc"
+    weights: str = "ours"
+    actuators: str = "realistic"
+    schedule_alts: tuple[float, ...] = (5000.0,)
+    schedule_machs: tuple[float, ...] = (0.45,)
+    mission: str | Path = "default"
+    resolve: bool = False
+
+    @classmethod
+    def from_config(cls, cfg: Section, mission: str | Path | None = None) -> VehicleSpec:
+        """From a flight config section; ``mission`` overrides the config's."""
+        from flightsw.control.schedule import ARCHS
+
+        sch = cfg.section("schedule")
+        return cls(
+            airframe=cfg.str("airframe", "default"),
+            arch=cfg.str("arch", "lq-alloc", choices=ARCHS),
+            weights=cfg.str("weights", "ours"),
+            actuators=cfg.str("actuators", "realistic", choices=("instant", "realistic")),
+            schedule_alts=tuple(float(v) for v in sch.data.get("alt_m", [5000.0])),
+            schedule_machs=tuple(float(v) for v in sch.data.get("mach", [0.45])),
+            mission=mission or cfg.str("mission", "default"),
+        )
+
+
+class FlightApp:
+    """The vehicle: its tasks over a HAL.
+
+    Parameters
+    ----------
+    hal
+        Any binding of :class:`flightsw.hal.base.Hal`.
+    spec
+        A :class:`VehicleSpec`, or a flight config :class:`Section` (then
+        ``mission`` may override its mission).
+    schedule
+        A ready :class:`GainSchedule` (else built, or taken from the cache).
+    log_dir
+        Write the flight log there (``None``: no log file; the records are
+        still published for the other readers).
+    log_meta
+        Extra header data for the flight log (run settings).
+    """
+
+    def __init__(self, hal, spec: VehicleSpec | Section, mission: str | Path | None = None,
+                 schedule=None, log_dir: str | Path | None = None,
+                 log_meta: dict | None = None):
         from flightsw.control.chain import ControlChain, trim_feedforward_for
+        from flightsw.flightlog.config import load_flightlog_config
         from flightsw.guidance import load_mission
-        from flightsw.scenario import schedule_for
         from sim.config import load_airframe
 
+        if isinstance(spec, Section):
+            spec = VehicleSpec.from_config(spec, mission)
+        self.spec = spec
         self.hal = hal
-        self.af = load_airframe(cfg.str("airframe", "default"))
-        self.arch = cfg.str("arch", "lq-alloc", choices=("lq-alloc", "thesis-pinv"))
-        sch = cfg.section("schedule")
+        self.af = load_airframe(spec.airframe)
+        self.arch = spec.arch
         self.dt = 1.0 / load_executive_rate()
-        self.sched = schedule_for(self.af, self.arch, cfg.str("weights", "ours"),
-                                  sch.data.get("alt_m", [5000.0]), sch.data.get("mach", [0.45]),
-                                  self.dt, cfg.str("actuators", "realistic"))
-        self.mission = load_mission(mission or cfg.str("mission", "default"))
-        self.chain = ControlChain(self.af, self.sched, self.mission,
-                                  trim_feedforward_for(self.arch))
-        self.nav = np.zeros(N_NAV)
-        self.t0 = 0.0
-        self.nav_t0 = 0.0
-        self.started = False
-        # Mission time = the nav's own time stamp (simulated time since the
-        # simulator's start, where the mission starts) when the world is a
-        # simulation running on a wall clock (real-time SITL): the server
-        # starts stepping at HELLO, before our first tick, and drops the steps
-        # it could not make in time (a paused host), which stops the world's
-        # clock; guidance must follow that clock rather than run ahead on the
-        # wall clock. Lockstep and hardware: HAL time from the first tick.
-        # (decided at the first tick: the HAL learns its mode from the server)
-        self.mission_clock_nav = False
-        self.log_hz = cfg.float("telemetry_log_hz", 20.0, positive=True)
-        n = int(log_s * self.log_hz) + 2
-        self.log = {"t": np.zeros(n), "x": np.zeros((n, 12)), "ref": np.zeros((n, 12)),
-                    "surfaces": np.zeros((n, 4)), "thrust": np.zeros(n), "u": np.zeros((n, 5))}
-        self.n_log = 0
+        if schedule is None:
+            from flightsw.scenario import schedule_for
 
+            schedule = schedule_for(self.af, self.arch, spec.weights, spec.schedule_alts,
+                                    spec.schedule_machs, self.dt, spec.actuators)
+        self.sched = schedule
+        self.mission = load_mission(spec.mission)
+        self._trim_ff = trim_feedforward_for(self.arch)
+        self.chain = ControlChain(self.af, self.sched, self.mission, self._trim_ff)
+        if spec.resolve:
+            self.chain.enable_resolver(lockstep=bool(hal.lockstep))
+        self.force_output = self.arch == "thesis-force"
+        self.commander = Commander(load_commander_config())
+        self.prearm_cfg = load_prearm_config()
+        self.nav = np.zeros(N_NAV)
+        # Mission time = the nav's own time stamp (simulated time since the
+        # simulator's start) when the world is a simulation running on a wall
+        # clock (real-time SITL): the server starts stepping at HELLO, before
+        # our first tick, and drops the steps it could not make in time (a
+        # paused host), which stops the world's clock; guidance must follow
+        # that clock rather than run ahead on the wall clock. Lockstep and
+        # hardware: HAL time. Decided at the first tick (the HAL learns its
+        # mode from the server).
+        self.mission_clock_nav = False
+        self._clock_known = False
+        self.mission_t0 = 0.0
+        self.t_mission = 0.0
+        self._mission_done_sent = False
+        self._active = False  # the chain flies (mission or hold)
+        self._status = self.commander.tick(0.0)
+        # the tick's record, filled in place and published at the end of the tick
+        flcfg = load_flightlog_config()
+        self.log_cfg = flcfg
+        self.ring = RecordRing(flcfg.ring_capacity)
+        self.rec = new_record(self.ring.dtype)
+        self._tick = 0
+        self._exe = None
+        self.latest = new_record(self.ring.dtype)  # telemetry's copy of the newest record
+        self.log_task = None
+        if log_dir is not None:
+            from flightsw.commander import MODE_NAMES
+            from flightsw.flightlog.task import FlightLogTask
+            from flightsw.flightlog.writer import FlightLogWriter
+
+            meta = {"airframe": self.af.name, "arch": self.arch, "weights": spec.weights,
+                    "actuators": spec.actuators, "mission": self.mission.name,
+                    "mission_source": self.mission.source,
+                    "schedule": dict(getattr(self.sched, "meta", {}) or {}),
+                    "dt_s": self.dt}
+            meta.update(log_meta or {})
+            writer = FlightLogWriter(Path(log_dir), self.ring.dtype, meta=_jsonable(meta),
+                                     rotate_bytes=flcfg.rotate_bytes,
+                                     flush_interval_s=flcfg.flush_interval_s,
+                                     fsync=flcfg.fsync, mode_names=MODE_NAMES,
+                                     chunk_records=flcfg.chunk_records)
+            self.log_task = FlightLogTask(self.ring, writer)
+
+    # ------------------------------------------------------------ lifecycle
     def warm_up(self, ticks: int = 200) -> None:
         """Exercise a throwaway copy of the chain (lazy imports, compiled-code
         caches) so the first real ticks do not pay for it; the flight's own
         chain is untouched."""
-        from flightsw.control.chain import ControlChain, trim_feedforward_for
+        from flightsw.control.chain import ControlChain
 
-        chain = ControlChain(self.af, self.sched, self.mission, trim_feedforward_for(self.arch))
+        chain = ControlChain(self.af, self.sched, self.mission, self._trim_ff)
         nav = np.zeros(N_NAV)
         start = self.mission.start
         nav[NAV_ALT] = start["altitude_m"]
@@ -79,70 +197,184 @@ class FlightApp:
             chain.guide(k * self.dt)
             chain.compute(nav)
             chain.allocate(self.dt)
+        chain.close()
+
+    def prearm(self):
+        """The pre-arm checks on the HAL's current nav and outputs (a report)."""
+        hal = self.hal
+        nav = hal.read_nav()
+        return run_prearm(self.prearm_cfg, nav=nav, nav_valid=hal.nav_valid(),
+                          nav_age_s=hal.nav_age_s(), schedule=self.sched,
+                          outputs_present=True, outputs_faulted=hal.faulted,
+                          fault_reason=hal.failsafe_reason if hal.faulted else "",
+                          output_errors=hal.output_errors, mission=self.mission)
+
+    def engage(self):
+        """Arm through the commander (pre-arm checks first); returns its result.
+
+        The mode it engages (mission, or hold) takes effect at the next tick.
+        """
+        return self.commander.arm(self.hal.time_s(), self.prearm())
+
+    @property
+    def mode(self) -> Mode:
+        return self._status.mode
+
+    @property
+    def mode_name(self) -> str:
+        from flightsw.commander import MODE_NAMES
+
+        return MODE_NAMES[self._status.mode]
 
     def on_reset(self) -> None:
         """The simulator was reset (or the link re-established as a new session):
-        re-initialise the chain from the next nav sample, mission time from there."""
-        self.started = False
+        re-engage the current mode from the next nav sample."""
+        self._active = False
+        self._clock_known = False
 
-    # -- tasks (each takes the HAL time)
+    def close(self) -> None:
+        """Stop the chain's helpers and close the flight log (after the executive)."""
+        self.chain.close()
+        if self.log_task is not None:
+            self.log_task.close(self.hal.time_s())
+            self.log_task = None
+
+    # ------------------------------------------------------------ the tasks
+    # Each takes the HAL time of the tick.
     def nav_input(self, t: float) -> None:
         self.nav[:] = self.hal.read_nav()
-        if not self.started:
-            act = self.nav[NAV_ACT]  # rudder, eL, eR, flap, throttle state
-            self.chain.reset(np.asarray(act, float))
-            self.t0 = t
+        if not self._clock_known:
             self.mission_clock_nav = bool(getattr(self.hal, "world_time_from_nav", False)
                                           and not self.hal.lockstep)
-            self.started = True
+            self._clock_known = True
+
+    def _clock(self, t: float) -> float:
+        return float(self.nav[NAV_T]) if self.mission_clock_nav else t
+
+    def commander_task(self, t: float) -> None:
+        st = self._status = self.commander.tick(t)
+        mode = st.mode
+        active = mode == Mode.MISSION or mode == Mode.HOLD
+        if st.changed or (active and not self._active):
+            self._enter(t, mode, active)
+
+    def _enter(self, t: float, mode: Mode, active: bool) -> None:
+        """Re-anchor on a mode change (between ticks, off the per-tick path)."""
+        hal = self.hal
+        if active and not self._active:
+            # engagement: the chain starts from the measured actuator state
+            self.chain.reset(np.asarray(self.nav[NAV_ACT], float))
+        if mode == Mode.MISSION:
+            self.mission_t0 = self._clock(t)
+            self._mission_done_sent = False
+        elif mode == Mode.HOLD and self._active:
+            enter_hold = getattr(self.chain, "enter_hold", None)
+            if enter_hold is not None:
+                enter_hold(self._clock(t), self.nav)
+        self._active = active
+        if mode == Mode.STANDBY:
+            hal.disarm()
+        elif not hal.armed:
+            hal.arm()
 
     def guidance_task(self, t: float) -> None:
-        if self.mission_clock_nav:
-            self.chain.guide(float(self.nav[NAV_T]) - self.nav_t0)
-        else:
-            self.chain.guide(t - self.t0)
+        if not self._active:
+            return
+        tm = self._clock(t) - self.mission_t0
+        self.t_mission = tm
+        self.chain.guide(tm)
+        if (self._status.mode == Mode.MISSION and not self._mission_done_sent
+                and tm >= self.mission.duration_s):
+            # the last leg is over: hold from here (the mission's last segment
+            # is level flight at its end, so the reference does not jump)
+            self._mission_done_sent = True
+            self.commander.mission_finished(t)
 
     def controller(self, t: float) -> None:
-        self.chain.compute(self.nav)
+        if self._active:
+            self.chain.compute(self.nav)
 
     def allocator(self, t: float) -> None:
-        self.chain.allocate(self.dt)
+        if self._active:
+            self.chain.allocate(self.dt)
 
     def actuator_output(self, t: float) -> None:
-        self.hal.write_actuators(self.chain.output)
+        hal = self.hal
+        mode = self._status.mode
+        if mode == Mode.TERMINATE:
+            hal.write_actuators(self.commander.termination_outputs)
+        elif not self._active:
+            hal.write_actuators(hal.limits.failsafe)  # disarmed: the HAL emits failsafe
+        elif self.force_output:
+            hal.write_forces(self.chain.output)
+        else:
+            hal.write_actuators(self.chain.output)
+        self._publish(t)
+
+    def _publish(self, t: float) -> None:
+        r = self.rec
+        ctrl = self.chain.ctrl
+        hal = self.hal
+        r["tick"] = self._tick
+        r["t"] = t
+        r["t_mission"] = self.t_mission
+        r["nav"] = self.nav
+        r["nav_age_s"] = hal.nav_age_s()
+        r["x_ref"] = self.chain.x_ref
+        r["u_cmd"] = ctrl.u_cmd
+        r["u_out"] = hal.outputs
+        r["u_trim"] = ctrl.u_trim
+        r["unmet"] = ctrl.unmet
+        r["mode"] = self._status.mode
+        r["armed"] = self._status.armed
+        r["saturated"] = ctrl.saturated
+        exe = self._exe
+        if exe is not None:
+            r["slips"] = exe.slips
+        self._tick += 1
+        self.ring.publish(r)
 
     def telemetry(self, t: float) -> None:
-        k = self.n_log
-        L = self.log
-        if k >= L["t"].size:
-            return
-        nav = self.nav
-        L["t"][k] = t - self.t0
-        L["x"][k] = nav[NAV_X]
-        L["ref"][k] = self.chain.x_ref
-        L["surfaces"][k] = nav[NAV_ACT][:4]
-        L["thrust"][k] = nav[NAV_THRUST]
-        L["u"][k] = self.chain.output
-        self.n_log = k + 1
+        # the newest complete record: what the ground link reports
+        self.ring.latest(self.latest)
+
+    def flight_log(self, t: float) -> None:
+        if self.log_task is not None:
+            self.log_task.run(t)
 
     def health_report(self, t: float) -> None:
         pass
 
     def bind(self, exe) -> None:
+        self._exe = exe
         exe.bind("nav_input", self.nav_input, reset=self.on_reset)
+        exe.bind("commander", self.commander_task)
         exe.bind("guidance", self.guidance_task)
         exe.bind("controller", self.controller)
         exe.bind("allocator", self.allocator)
         exe.bind("actuator_output", self.actuator_output)
         exe.bind("telemetry", self.telemetry)
+        exe.bind("flight_log", self.flight_log)
         exe.bind("health_report", self.health_report)
 
-    def trimmed_log(self) -> dict:
-        return {k: v[: self.n_log] for k, v in self.log.items()}
+
+def _jsonable(o):
+    """Header metadata as plain JSON types (numpy scalars and arrays, paths)."""
+    if isinstance(o, dict):
+        return {str(k): _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, (str, int, float, bool)) or o is None:
+        return o
+    return str(o)
 
 
 def summarise(log: dict, af) -> dict:
-    """Flight summary from the telemetry log (rates sampled at the telemetry rate)."""
+    """Flight summary from flight arrays (:func:`flightsw.flightlog.convert.flight_arrays`)."""
     x, ref = log["x"], log["ref"]
     alt_err = -(x[:, 2] - ref[:, 2])
     horiz = np.hypot(x[:, 0] - ref[:, 0], x[:, 1] - ref[:, 1])
@@ -150,7 +382,7 @@ def summarise(log: dict, af) -> dict:
     act = af.actuators
     lim = np.array([act.rudder_limit_rad, act.elevon_limit_rad, act.elevon_limit_rad])
     return {
-        "duration_s": float(log["t"][-1]) if log["t"].size else 0.0,
+        "duration_s": float(log["t"][-1] - log["t"][0]) if log["t"].size else 0.0,
         "max_alt_error_m": float(np.max(np.abs(alt_err))),
         "mean_abs_alt_error_m": float(np.mean(np.abs(alt_err))),
         "rms_alt_error_m": float(np.sqrt(np.mean(alt_err**2))),

@@ -118,7 +118,9 @@ def make(config=None):
 def test_default_config_loads():
     c = load_executive_config()
     assert c.base_rate_hz > 0
-    assert [t.name for t in c.tasks if t.group == "control"][:5] == list(CHAIN)
+    # the vehicle's chain: the commander applies mode changes right after nav input
+    assert [t.name for t in c.tasks if t.group == "control"] == [
+        "nav_input", "commander", "guidance", "controller", "allocator", "actuator_output"]
 
 
 def test_rates_and_chain_order_in_lockstep():

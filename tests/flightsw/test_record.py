@@ -59,11 +59,12 @@ def test_fields_types_and_packed_layout():
         sub = RECORD_DTYPE.fields[name][0]
         assert sub.base == np.dtype("<" + kind if kind != "u1" else kind), name
         assert sub.shape == shape, name
-    # hand count: 58 eight-byte values, 4 four-byte, 1 two-byte, 4 one-byte, 2 pad
-    assert RECORD_DTYPE.itemsize == 58 * 8 + 4 * 4 + 2 + 4 + 2 == 488
+    # hand count: 63 eight-byte values, 4 four-byte, 1 two-byte, 4 one-byte, 2 pad
+    assert RECORD_DTYPE.itemsize == 63 * 8 + 4 * 4 + 2 + 4 + 2 == 528
     off = {n: RECORD_DTYPE.fields[n][1] for n in RECORD_DTYPE.names}
     assert off["tick"] == 0 and off["nav"] == 24 and off["x_ref"] == 24 + 27 * 8
-    assert off["health"] == 464 and off["leg"] == 480 and off["mode"] == 482
+    assert off["u_trim"] == 416 and off["unmet"] == 456
+    assert off["health"] == 504 and off["leg"] == 520 and off["mode"] == 522
     for n in RECORD_DTYPE.names:
         sub, o = RECORD_DTYPE.fields[n][:2]
         assert o % sub.base.itemsize == 0, n
