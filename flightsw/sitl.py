@@ -292,6 +292,11 @@ def _wait_listening(proc: subprocess.Popen, timeout_s: float) -> int:
             break
     if not line.startswith("listening"):
         rc = proc.poll()
+        if rc is None and time.monotonic() < t_end:  # its stdout closed: it is exiting
+            try:
+                rc = proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                rc = None
         why = (f"exited with code {rc} (its message is above)" if rc is not None
                else f"did not say it was listening within {timeout_s:.0f} s")
         raise Unavailable(f"the simulator (python -m sim serve) {why}")
