@@ -48,3 +48,37 @@ prearm:
     alpha_min_deg: -2.0
     alpha_max_deg: 20.0
     bank_max_deg: 60.0
+
+# ---------------------------------------------------------------------- envelope
+# flightsw/navgate.py load_envelope(): the one flight envelope of the vehicle
+# (nav gate, pre-arm checks, mission checks). Mach, altitude and alpha are
+# where the aero tables have data (sim/data/aero_tables.npz: Mach 0.08..0.7,
+# altitudes 10..12000 m, alpha -2..20 deg); the bank limit leaves the
+# missions' max_bank_deg (45) room for turbulence.
+envelope:
+  mach_min: 0.08
+  mach_max: 0.7
+  altitude_min_m: 10.0
+  altitude_max_m: 12000.0
+  alpha_min_deg: -2.0
+  alpha_max_deg: 20.0
+  bank_max_deg: 60.0
+
+# ----------------------------------------------------------------------- navgate
+# flightsw/navgate.py, docs/navgate.md: every control tick, is the nav input fit
+# to fly on, and what to do when it is not. The airframe is unstable in pitch
+# (+16 rad/s: the pitch motion doubles every 45 ms); the numbers are measured
+# in docs/navgate.md.
+navgate:
+  stale_s: 0.025        # sample (HAL age) or its own time stamp older than this: a dropout
+  coast_s: 0.08         # attitude predicted from the last body rates for at most this long
+  timeout_s: 0.25       # no good data this long: the action is due (before departure)
+  action: terminate     # terminate | hold_trim (surfaces and throttle to the scheduled trim)
+  recover_samples: 2    # consecutive good samples that end a dropout
+  # nav[NAV_CLAMP] bits that mean "outside the envelope" (names of
+  # sim.aero.buildup.CLAMP_NAMES). Not `altitude`: the flap's tables end at
+  # 4000 m and clamp there in every flight above it with the flap deployed;
+  # the altitude limit above checks the main tables' range directly. Not the
+  # surface bits: a surface beyond its table (symmetric elevon below -15 deg)
+  # is a model limit on a command, not a flight condition outside the envelope.
+  clamp_bits: [alpha, mach, beta]
