@@ -69,7 +69,7 @@ connected, the aircraft armed and the mission flown. Into --out go:
   summary.json          the flight in figures (every field: docs/launchers.md)
   flight_log.npz        telemetry at the telemetry rate
   executive_stats.json  task times, slips, events of the executive
-  sitl_*.png            plots (not with --no-plots)
+  sitl-*.png            plots (not with --no-plots)
 
 Lockstep (the default) steps the simulator once per control tick, as fast as
 the machine allows; --realtime paces it on the wall clock.
