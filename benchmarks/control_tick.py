@@ -40,7 +40,7 @@ def _chain(scn, arch: str):
     from flightsw.control.chain import ControlChain, trim_feedforward_for
     from flightsw.guidance import load_mission
     from flightsw.scenario import schedule_for
-    from sim.config import load_airframe
+    from src_common.config import load_airframe
 
     af = load_airframe(scn.airframe)
     sched = schedule_for(af, arch, scn.weights[arch], scn.schedule_alts, scn.schedule_machs,

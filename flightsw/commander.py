@@ -41,8 +41,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sim.config import ConfigError, Section, config_dir, load_yaml
-from sim.state import ACT_NAMES, N_ACT, NAV_ALT, NAV_VT
+from src_common.config import ConfigError, Section, config_dir, load_yaml
+from src_common.state import ACT_NAMES, N_ACT, NAV_ALT, NAV_VT
 
 if TYPE_CHECKING:
     from flightsw.prearm import PrearmReport

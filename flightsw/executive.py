@@ -55,7 +55,7 @@ from typing import Any
 import numpy as np
 
 from flightsw.hal.base import Hal
-from sim.config import ConfigError, Section, config_dir, load_yaml
+from src_common.config import ConfigError, Section, config_dir, load_yaml
 
 TaskFn = Callable[[float], None]
 

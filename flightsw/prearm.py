@@ -21,8 +21,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sim.config import ConfigError, Section, config_dir, load_yaml
-from sim.state import NAV_ALPHA, NAV_ALT, NAV_MACH, NAV_X, PHI
+from src_common.config import ConfigError, Section, config_dir, load_yaml
+from src_common.state import NAV_ALPHA, NAV_ALT, NAV_MACH, NAV_X, PHI
 
 DEG = math.pi / 180.0
 

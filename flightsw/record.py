@@ -25,9 +25,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.state import ACT_NAMES, N_ACT, N_NAV, N_STATE, STATE_NAMES
+from src_common.state import ACT_NAMES, N_ACT, N_NAV, N_STATE, STATE_NAMES
 
-#: Nav vector element names, ``sim/state.py`` layout (the same names as
+#: Nav vector element names, ``src_common/state.py`` layout (the same names as
 #: ``sim.model.NAV_NAMES``, repeated here so the onboard software need not
 #: import the simulator; a test keeps the two equal).
 NAV_NAMES: tuple[str, ...] = (

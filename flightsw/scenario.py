@@ -16,9 +16,16 @@ from pathlib import Path
 import numpy as np
 
 from flightsw.control.schedule import ARCHS, GainSchedule
-from sim.config import ConfigError, Section, config_dir, load_airframe, load_yaml, resolve_config
 from sim.model import TURBULENCE_STARTS
-from sim.state import NAV_ACT, NAV_ALPHA, NAV_ALT, NAV_T, NAV_THRUST, NAV_X
+from src_common.config import (
+    ConfigError,
+    Section,
+    config_dir,
+    load_airframe,
+    load_yaml,
+    resolve_config,
+)
+from src_common.state import NAV_ACT, NAV_ALPHA, NAV_ALT, NAV_T, NAV_THRUST, NAV_X
 
 DEG = math.pi / 180.0
 TURBULENCE = ("none", "light", "moderate", "severe")
@@ -111,8 +118,8 @@ def start_state(af, sched: GainSchedule, mission):
     placed at the mission's start position and heading. The flap is the
     designed pitch trim (zero unless the weights schedule one).
     """
-    from sim.atmosphere import isa
     from sim.trim import trim
+    from src_common.atmosphere import isa
 
     start = mission.start
     kb = (np.zeros_like(sched.K[0, 0]), np.zeros(12), np.zeros(5), np.zeros(6),

@@ -42,8 +42,8 @@ import numpy as np
 from flightsw.commander import Commander, Mode, load_commander_config
 from flightsw.prearm import load_prearm_config, run_prearm
 from flightsw.record import RecordRing, new_record
-from sim.config import Section
-from sim.state import N_NAV, NAV_ACT, NAV_ALT, NAV_MACH, NAV_T, NAV_X
+from src_common.config import Section
+from src_common.state import N_NAV, NAV_ACT, NAV_ALT, NAV_MACH, NAV_T, NAV_X
 
 
 def load_executive_rate() -> float:
@@ -112,7 +112,7 @@ class FlightApp:
         from flightsw.control.chain import ControlChain, trim_feedforward_for
         from flightsw.flightlog.config import load_flightlog_config
         from flightsw.guidance import load_mission
-        from sim.config import load_airframe
+        from src_common.config import load_airframe
 
         if isinstance(spec, Section):
             spec = VehicleSpec.from_config(spec, mission)

@@ -37,9 +37,9 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
-from sim._jit import njit
-from sim.config import ActuatorConfig
-from sim.state import ELEVON_L, ELEVON_R, FLAP, RUDDER
+from src_common.config import ActuatorConfig
+from src_common.jit import njit
+from src_common.state import ELEVON_L, ELEVON_R, FLAP, RUDDER
 
 N_SURF = 4
 SURFACE_NAMES = ("rudder", "elevon_left", "elevon_right", "flap")

@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from sim._jit import njit
+from src_common.jit import njit
 
 N_QSTATE = 13
 # indices into the quaternion state

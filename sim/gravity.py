@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 
-from sim._jit import njit
+from src_common.jit import njit
 
 # --- WGS84 defining and derived constants (NIMA TR8350.2, Tables 3.1 and 3.3)
 A_WGS84 = 6378137.0  # m, semi-major axis

@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 
 from sim.model import Plant, plant_of
-from sim.state import N_STATE, STATE_NAMES
 from sim.trim import TrimResult, trim
+from src_common.state import N_STATE, STATE_NAMES
 
 FORCE_NAMES = ("X", "Y", "Z", "L", "M", "N")
 ACTUATOR_INPUT_NAMES = ("rudder_deg", "elevon_left_deg", "elevon_right_deg", "throttle")

@@ -36,13 +36,13 @@ from typing import Any
 import numpy as np
 
 from sim import eom
-from sim._jit import njit
 from sim.aero.buildup import AeroModel, aero_fm
-from sim.atmosphere import isa
-from sim.config import Airframe, load_airframe
 from sim.engine import engine_forces, engine_params, engine_step, max_thrust
 from sim.gravity import wgs84_gravity
-from sim.state import (
+from src_common.atmosphere import isa
+from src_common.config import Airframe, load_airframe
+from src_common.jit import njit
+from src_common.state import (
     N_ACT,
     N_NAV,
     N_STATE,
@@ -589,7 +589,7 @@ class Simulator:
 
 def _load_scenario(path: str | Path) -> dict:
     """Parse an open-loop scenario YAML (see config/scenarios/open_loop_elevon_step.yaml)."""
-    from sim.config import ConfigError, Section, load_yaml, resolve_config
+    from src_common.config import ConfigError, Section, load_yaml, resolve_config
 
     path = resolve_config(path, "scenarios")
     root = Section(load_yaml(path), path)

@@ -27,9 +27,9 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares
 
-from sim.atmosphere import isa
 from sim.model import Plant, plant_of
-from sim.state import N_ACT, N_STATE
+from src_common.atmosphere import isa
+from src_common.state import N_ACT, N_STATE
 
 _DEG = 180.0 / math.pi
 # residual weights: angular accelerations matter more per unit than linear ones

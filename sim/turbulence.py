@@ -57,8 +57,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sim._jit import njit
-from sim.config import Section, load_yaml
+from src_common.config import Section, load_yaml
+from src_common.jit import njit
 
 FT = 0.3048  # m
 KNOT = 1852.0 / 3600.0  # m/s

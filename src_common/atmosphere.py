@@ -30,7 +30,7 @@ import math
 
 import numpy as np
 
-from sim._jit import njit
+from src_common.jit import njit
 
 # --- USSA-1976 constants (Table 2 of the standard)
 R_STAR = 8314.32  # J/(kmol K): universal gas constant as the standard defines it

@@ -33,7 +33,7 @@ def config_dir() -> Path:
     """The ``config/`` folder (repository checkout or installed package data)."""
     if _REPO_CONFIG.is_dir():
         return _REPO_CONFIG
-    return Path(str(resources.files("sim") / "config"))  # pragma: no cover
+    return Path(str(resources.files("src_common") / "config"))  # pragma: no cover
 
 
 def resolve_config(name_or_path: str | Path, kind: str) -> Path:

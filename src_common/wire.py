@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.state import N_ACT, N_NAV
+from src_common.state import N_ACT, N_NAV
 
 MAGIC = b"SRCW"
 VERSION = 1

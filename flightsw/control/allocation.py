@@ -56,9 +56,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sim._jit import njit
-from sim.config import ConfigError, Section, load_yaml, resolve_config
-from sim.state import ACT_NAMES
+from src_common.config import ConfigError, Section, load_yaml, resolve_config
+from src_common.jit import njit
+from src_common.state import ACT_NAMES
 
 DEG = math.pi / 180.0
 

@@ -43,12 +43,15 @@ PROVENANCE_KEY = "provenance"
 
 # Design code: whole packages, not a list of the modules the design imports
 # today (a hand list is how the old cache key came to miss buildup.py). ``sim``
-# is everything the design runs (model, trim, linearisation, tables' reader);
+# is everything the design runs (model, trim, linearisation, tables' reader),
+# ``src_common`` what it shares with the flight software (config and airframe
+# loader, atmosphere, engine map, layouts);
 # ``flightsw/control`` holds the design and the schedule's own storage.
 # Table builders in sim/aero and runtime modules in flightsw/control are
 # included too: an edit there costs a rebuild, a missed input costs stale gains.
 CODE_GROUPS: dict[str, tuple[str, ...]] = {
     "code:sim": ("sim",),
+    "code:src_common": ("src_common",),
     "code:flightsw.control": ("flightsw/__init__.py", "flightsw/control"),
 }
 #: data and config inputs, in the order they are reported
@@ -690,7 +693,7 @@ def _live_roots() -> tuple[Path, Path]:
     # the design runs the imported simulator: hash the tree it is imported from
     # and the config folder it reads, or the hashes would describe other files
     import sim
-    from sim.config import config_dir
+    from src_common.config import config_dir
 
     code_root = Path(sim.__file__).resolve().parent.parent
     if code_root != source_root():
@@ -719,7 +722,7 @@ def build_artifact(spec: ScheduleSpec, out: str | Path | None = None, *,
     changed in between is an error (the schedule would not be the one hashed).
     ``progress(done, total, alt_m, mach, max_cl_real)`` follows the points.
     """
-    from sim.config import load_airframe
+    from src_common.config import load_airframe
 
     code_root, config_root = _live_roots()
     af_path = _resolve_config(spec.airframe, "airframe", config_root)

@@ -48,7 +48,7 @@ def _design_job(airframe_source: str, arch: str, weights_name: str, dt: float,
     from flightsw.control.lq import actuator_effectiveness
     from flightsw.control.schedule import _stability_margin, design_point, trim_control_forces
     from flightsw.control.weights import load_weights
-    from sim.config import load_airframe
+    from src_common.config import load_airframe
 
     af = load_airframe(airframe_source)
     K, trim, lin, model = design_point(af, arch, load_weights(weights_name), alt, mach, dt,

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.config import ConfigError, Section, load_yaml, resolve_config
+from src_common.config import ConfigError, Section, load_yaml, resolve_config
 
 DEG = np.pi / 180.0
 DISTURBANCES = ("none", "dryden")

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from sim.config import ConfigError, Section, config_dir, load_yaml
+from src_common.config import ConfigError, Section, config_dir, load_yaml
 
 #: The issue's bound: a SIGKILL loses at most this much of the flight.
 MAX_LOSS_S = 1.0

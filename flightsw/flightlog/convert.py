@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.state import NAV_ACT, NAV_THRUST, NAV_X
+from src_common.state import NAV_ACT, NAV_THRUST, NAV_X
 
 
 def flight_arrays(records: np.ndarray) -> dict[str, np.ndarray]:

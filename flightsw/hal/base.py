@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.state import ACT_NAMES, N_ACT, N_NAV, THROTTLE
+from src_common.state import ACT_NAMES, N_ACT, N_NAV, THROTTLE
 
 
 class HalError(RuntimeError):

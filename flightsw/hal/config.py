@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.config import ConfigError, Section, load_yaml, resolve_config
-from sim.state import ACT_NAMES, N_ACT, THROTTLE
+from src_common.config import ConfigError, Section, load_yaml, resolve_config
+from src_common.state import ACT_NAMES, N_ACT, THROTTLE
 
 from .base import OutputLimits
 

@@ -28,7 +28,16 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from sim.state import N_ACT, NAV_ACT, NAV_ALPHA, NAV_CLAMP, NAV_T, NAV_THRUST, NAV_X, THROTTLE
+from src_common.state import (
+    N_ACT,
+    NAV_ACT,
+    NAV_ALPHA,
+    NAV_CLAMP,
+    NAV_T,
+    NAV_THRUST,
+    NAV_X,
+    THROTTLE,
+)
 
 from .base import Hal, HalError
 from .config import ChannelConfig, HardwareConfig, load_hardware_config

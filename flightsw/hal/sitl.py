@@ -30,8 +30,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from sim import wire
-from sim.wire import ByeReason, Header, Mode, MsgType, VectorPacket, Welcome, WireError
+from src_common import wire
+from src_common.wire import ByeReason, Header, Mode, MsgType, VectorPacket, Welcome, WireError
 
 from .base import Hal, HalError
 from .config import SitlConfig, load_sitl_config

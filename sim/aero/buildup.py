@@ -39,9 +39,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sim._jit import njit
 from sim.aero.interp import interp2v, interp3v, interp4s
-from sim.config import Airframe
+from src_common.config import Airframe
+from src_common.jit import njit
 
 DEG = np.pi / 180.0
 RAD2DEG = 180.0 / np.pi

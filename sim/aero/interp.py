@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim._jit import njit
+from src_common.jit import njit
 
 
 @njit

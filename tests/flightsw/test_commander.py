@@ -27,8 +27,8 @@ from flightsw.commander import (
     parse_commander_config,
 )
 from flightsw.prearm import CHECK_NAMES, Check, PrearmReport
-from sim.config import ConfigError
-from sim.state import N_NAV, NAV_ALT, NAV_VT
+from src_common.config import ConfigError
+from src_common.state import N_NAV, NAV_ALT, NAV_VT
 
 HOLD, MISSION, STANDBY, TERMINATE = Mode.HOLD, Mode.MISSION, Mode.STANDBY, Mode.TERMINATE
 FS_HOLD, FS_TERM = FailsafeAction.HOLD, FailsafeAction.TERMINATE

@@ -11,8 +11,8 @@ import pytest
 
 from flightsw.executive import Executive, load_executive_config, parse_executive_config
 from flightsw.hal.base import Hal
-from sim.config import ConfigError
-from sim.state import N_ACT
+from src_common.config import ConfigError
+from src_common.state import N_ACT
 
 CHAIN = ("nav_input", "guidance", "controller", "allocator", "actuator_output")
 

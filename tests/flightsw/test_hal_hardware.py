@@ -24,8 +24,8 @@ from flightsw.hal.hardware import (
     crc16_ccitt,
     encode_nav_frame,
 )
-from sim.config import ConfigError, config_dir
-from sim.state import NAV_ACT, NAV_ALPHA, NAV_T, NAV_THRUST, NAV_X
+from src_common.config import ConfigError, config_dir
+from src_common.state import NAV_ACT, NAV_ALPHA, NAV_T, NAV_THRUST, NAV_X
 
 DEG = math.pi / 180
 

@@ -24,8 +24,8 @@ from flightsw.prearm import (
     parse_prearm_config,
     run_prearm,
 )
-from sim.config import ConfigError, config_dir
-from sim.state import N_NAV, NAV_ALPHA, NAV_ALT, NAV_MACH, NAV_X, PHI
+from src_common.config import ConfigError, config_dir
+from src_common.state import N_NAV, NAV_ALPHA, NAV_ALT, NAV_MACH, NAV_X, PHI
 
 D = math.pi / 180.0
 ALTS = [4000.0, 5000.0, 6000.0]

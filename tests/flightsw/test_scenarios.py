@@ -139,7 +139,7 @@ def test_online_redesign_during_the_descent_keeps_the_target():
 
 
 def test_bad_turbulence_start_names_the_key(tmp_path):
-    from sim.config import ConfigError, config_dir
+    from src_common.config import ConfigError, config_dir
 
     text = (config_dir() / "scenarios" / "hold.yaml").read_text()
     p = tmp_path / "bad.yaml"

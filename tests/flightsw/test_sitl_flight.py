@@ -14,7 +14,7 @@ import pytest
 from flightsw.executive import Executive, load_executive_config
 from flightsw.hal.inproc import InprocHal
 from flightsw.vehicle import FlightApp, main
-from sim.config import Section, load_yaml, resolve_config
+from src_common.config import Section, load_yaml, resolve_config
 
 pytestmark = pytest.mark.slow
 

@@ -19,10 +19,10 @@ from flightsw.executive import Executive, load_executive_config
 from flightsw.hal.config import load_sitl_config
 from flightsw.hal.inproc import InprocHal
 from flightsw.hal.sitl import SitlHal
-from sim import wire
 from sim.serve import FakeSimulator, SimServer
-from sim.state import NAV_T, NAV_X
-from sim.wire import ByeReason, Mode, MsgType
+from src_common import wire
+from src_common.state import NAV_T, NAV_X
+from src_common.wire import ByeReason, Mode, MsgType
 
 ROOT = Path(__file__).resolve().parents[2]
 U = np.array([0.01, 0.05, 0.05, 0.0, 0.5])

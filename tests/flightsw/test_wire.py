@@ -7,10 +7,10 @@ import socket
 import numpy as np
 import pytest
 
-from sim import wire
 from sim.serve import FakeSimulator, SimServer
-from sim.state import N_ACT, N_NAV
-from sim.wire import ByeReason, Header, Mode, MsgType, VectorPacket, WireError
+from src_common import wire
+from src_common.state import N_ACT, N_NAV
+from src_common.wire import ByeReason, Header, Mode, MsgType, VectorPacket, WireError
 
 
 def test_header_layout_is_fixed():

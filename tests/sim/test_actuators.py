@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from sim.actuators import Actuators
-from sim.config import load_airframe
-from sim.state import ELEVON_L, ELEVON_R, FLAP, RUDDER
+from src_common.config import load_airframe
+from src_common.state import ELEVON_L, ELEVON_R, FLAP, RUDDER
 
 CFG = load_airframe("default").actuators
 DEG = math.pi / 180.0

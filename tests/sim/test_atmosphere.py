@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.atmosphere import isa, isa_array
+from src_common.atmosphere import isa, isa_array
 
 # Table I, geometric altitude z (m): T (K), p (Pa), rho (kg/m^3), a (m/s),
 # transcribed as printed.

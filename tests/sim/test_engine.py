@@ -8,7 +8,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from sim.config import load_airframe
 from sim.engine import (
     engine_forces,
     engine_params,
@@ -16,6 +15,7 @@ from sim.engine import (
     engine_thrust_rate,
     max_thrust,
 )
+from src_common.config import load_airframe
 
 CFG = load_airframe("default").engine
 RHO_SL = 1.2250  # USSA-1976 Table I, sea level

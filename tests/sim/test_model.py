@@ -214,7 +214,7 @@ def test_turbulent_start_is_in_equilibrium_with_the_local_air():
     # the first gust is in the first nav sample, and the air-relative state is the
     # trim's: no step gust at t = 0 (a real atmosphere has none)
     from sim.model import Simulator
-    from sim.state import NAV_ALPHA, NAV_VT
+    from src_common.state import NAV_ALPHA, NAV_VT
 
     calm = Simulator("default", dt=0.01)
     calm.reset()

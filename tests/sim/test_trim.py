@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from sim.atmosphere import isa
 from sim.model import Plant
 from sim.trim import trim, trim_climb, trim_level, trim_turn
+from src_common.atmosphere import isa
 
 D = math.pi / 180.0
 

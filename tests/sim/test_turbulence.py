@@ -20,8 +20,8 @@ import pytest
 from scipy.linalg import expm, solve_continuous_lyapunov
 from scipy.signal import welch
 
-from sim.config import ConfigError
 from sim.turbulence import VW_A, VW_B, VW_C, DrydenTurbulence, Wind, discrete_vw, load_wind
+from src_common.config import ConfigError
 
 FT = 0.3048
 KT = 1852.0 / 3600.0

@@ -66,7 +66,7 @@ def test_every_input_is_hashed_by_content(tree):
     assert p.inputs["allocation"] == hashlib.sha256(
         (cfg / "control/allocation.yaml").read_bytes()).hexdigest()
     for rel in ("sim/aero/buildup.py", "sim/aero/interp.py", "sim/eom.py", "sim/engine.py",
-                "sim/atmosphere.py", "flightsw/control/design.py", "flightsw/control/lq.py"):
+                "src_common/atmosphere.py", "flightsw/control/design.py", "flightsw/control/lq.py"):
         assert p.files[rel] == hashlib.sha256((code / rel).read_bytes()).hexdigest(), rel
     # the key is about content, not where the tree lies: the copy keys as the checkout
     assert p.key == art.compute_provenance(SPEC).key
@@ -147,7 +147,7 @@ def test_the_hashed_sources_cover_every_file_the_design_reads():
         sys.addaudithook(lambda ev, a: opened.add(str(a[0])) if ev == "open" else None)
         from flightsw.control.design import build_schedule
         from flightsw.control.weights import load_weights
-        from sim.config import load_airframe
+        from src_common.config import load_airframe
         af = load_airframe("default")
         for arch, w in (("lq-alloc", "ours-gust"), ("thesis-force", "thesis-level")):
             build_schedule(af, arch, load_weights(w), [5000.0], [0.45], 0.01)
@@ -344,7 +344,7 @@ def test_cli_user_errors_are_one_line_exit_2(tmp_path, capsys):
 
 
 def test_the_cache_is_keyed_by_the_artefact_hash(built, tmp_path, monkeypatch):
-    from sim.config import load_airframe
+    from src_common.config import load_airframe
 
     cfg, out = built
     _, prov = art.read_artifact(out)

@@ -16,8 +16,8 @@ import pytest
 from scipy.optimize import brentq
 
 from sim.aero.buildup import AeroModel
-from sim.atmosphere import isa
-from sim.config import load_airframe
+from src_common.atmosphere import isa
+from src_common.config import load_airframe
 
 DEG = math.pi / 180
 ALT = 5000.0
