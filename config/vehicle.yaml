@@ -82,3 +82,15 @@ navgate:
   # surface bits: a surface beyond its table (symmetric elevon below -15 deg)
   # is a model limit on a command, not a flight condition outside the envelope.
   clamp_bits: [alpha, mach, beta]
+
+# ------------------------------------------------------------------------ health
+# flightsw/health.py: the health word from the 1 Hz health task. Thresholds are
+# per update (one second at the configured health rate).
+health:
+  max_slips_per_update: 0       # any slip is reported (the executive dropped ticks)
+  max_overruns_per_update: 0    # any task over its budget is reported
+  # Fraction of control ticks with allocator demand unmet (the controller's
+  # `saturated`). Every scenario flight, moderate turbulence included, reads 0
+  # (docs/turbulence.md); sustained unmet demand is the aircraft at its authority.
+  max_unmet_fraction: 0.05
+  history: 64                   # events kept for the log and telemetry
