@@ -1,0 +1,142 @@
+"""The vehicle application in-process: modes through the executive's tick path.
+
+The aircraft, its gains and the executive are the real ones (the ``hold``
+scenario's airframe and schedule); only the HAL is the in-process binding.
+"""
+
+import threading
+
+import numpy as np
+import pytest
+
+from flightsw.commander import Mode
+from flightsw.executive import Executive, load_executive_config
+from flightsw.flightlog import read_log
+from flightsw.guidance import Mission
+from flightsw.hal.config import load_sitl_config
+from flightsw.hal.inproc import InprocHal
+from flightsw.scenario import load_scenario, schedule_for, start_state
+from flightsw.vehicle import FlightApp, VehicleSpec
+from sim.model import Simulator
+from src_common.config import load_airframe, load_yaml, resolve_config
+from src_common.state import NAV_ACT, NAV_ALT, NAV_MACH
+
+pytestmark = pytest.mark.slow
+
+DEG = np.pi / 180
+
+
+def _short_mission(seconds: float) -> Mission:
+    """The thesis' hold mission cut to ``seconds``."""
+    p = resolve_config("thesis_hold", "missions")
+    data = load_yaml(p)
+    data["legs"] = [{"type": "hold", "duration_s": seconds}]
+    data["name"] = f"hold-{seconds:g}s"
+    return Mission.from_dict(data, p)
+
+
+def _vehicle(tmp_path=None, mission_s: float = 5.0):
+    scn = load_scenario("hold")
+    af = load_airframe(scn.airframe)
+    sched = schedule_for(af, "lq-alloc", scn.weights["lq-alloc"], scn.schedule_alts,
+                         scn.schedule_machs, scn.dt, "realistic")
+    spec = VehicleSpec(airframe=scn.airframe, weights=scn.weights["lq-alloc"],
+                       schedule_alts=tuple(scn.schedule_alts),
+                       schedule_machs=tuple(scn.schedule_machs), mission=scn.mission)
+    sim = Simulator(af, dt=scn.dt)
+    hal = InprocHal(sim, load_sitl_config().limits)
+    app = FlightApp(hal, spec, schedule=sched,
+                    log_dir=None if tmp_path is None else tmp_path / "log")
+    app.mission = _short_mission(mission_s)
+    app.chain.guidance.set_mission(app.mission)
+    tr, xs = start_state(af, sched, app.mission)
+    sim.reset(x0=xs, u0=tr.u0, thrust0=tr.thrust)
+    hal.sync()
+    exe = Executive(hal, load_executive_config())
+    app.bind(exe)
+    return app, exe, hal, sim
+
+
+def test_mission_end_enters_hold_and_keeps_flying(tmp_path):
+    app, exe, hal, sim = _vehicle(tmp_path, mission_s=5.0)
+    assert app.engage().accepted
+    exe.run(duration_s=70.0)
+    app.close()
+    # the end of the mission entered hold; nothing disarmed; still level at 5000 m
+    assert app.mode == Mode.HOLD and hal.armed and not hal.in_failsafe
+    assert abs(sim.nav[NAV_ALT] - 5000.0) < 0.5
+    assert np.all(np.abs(sim.nav[NAV_ACT][:3]) < 15 * DEG)
+    log = read_log(tmp_path / "log")
+    r = log.records
+    assert r.size == exe.ticks and not log.truncated
+    assert np.array_equal(r["tick"], np.arange(r.size))
+    modes = r["mode"]
+    change = np.nonzero(np.diff(modes))[0]
+    assert modes[0] == Mode.MISSION and modes[-1] == Mode.HOLD and change.size == 1
+    # the mission's 5 s are over at t_mission 5 s; hold from the next tick on
+    assert r["t_mission"][change[0]] == pytest.approx(5.0, abs=0.011)
+    assert r["t"][-1] - r["t"][change[0]] > 60.0
+    assert log.mode_names[Mode.HOLD] == "hold"
+
+
+def test_disarm_in_the_air_is_refused_and_forced_disarm_honoured():
+    app, exe, hal, sim = _vehicle()
+    assert app.engage().accepted
+    exe.run(duration_s=1.0)
+    res = app.commander.disarm(hal.time_s(), in_air=True)
+    assert not res.accepted and "in the air" in res.reason
+    exe.run(duration_s=0.5)
+    assert hal.armed and app.mode == Mode.MISSION
+    assert app.commander.disarm(hal.time_s(), in_air=True, force=True).accepted
+    exe.run(duration_s=0.1)
+    assert app.mode == Mode.STANDBY and not hal.armed
+    assert np.array_equal(hal.outputs, hal.limits.failsafe)
+
+
+def test_terminate_puts_the_termination_set_on_the_outputs():
+    app, exe, hal, sim = _vehicle()
+    assert app.engage().accepted
+    exe.run(duration_s=0.5)
+    assert not app.commander.set_mode(hal.time_s(), Mode.TERMINATE).accepted  # needs confirm
+    assert app.commander.set_mode(hal.time_s(), Mode.TERMINATE, confirm=True).accepted
+    exe.run(duration_s=0.1)
+    want = np.clip(app.commander.termination_outputs, hal.limits.lo, hal.limits.hi)
+    assert app.mode == Mode.TERMINATE and np.array_equal(hal.outputs, want)
+
+
+def test_arming_refused_with_the_failed_check_named():
+    app, exe, hal, sim = _vehicle()
+    # the HAL's nav says Mach 2: outside the tables' envelope (0.08 to 0.7)
+    hal.read_nav()[NAV_MACH] = 2.0
+    res = app.engage()
+    assert not res.accepted and "in_envelope" in res.reason
+    exe.run(duration_s=0.2)
+    assert app.mode == Mode.STANDBY and not hal.armed
+
+
+def test_records_are_consistent_for_a_reader_thread_during_flight():
+    app, exe, hal, sim = _vehicle()
+    assert app.engage().accepted
+    seen = []
+    stop = threading.Event()
+    out = np.zeros((), app.ring.dtype)
+
+    def reader():
+        while not stop.is_set():
+            if app.ring.latest(out):
+                # nav time and tick belong to the same tick: t = tick * dt
+                seen.append((int(out["tick"]), float(out["t"]), float(out["nav"][0])))
+
+    th = threading.Thread(target=reader)
+    th.start()
+    try:
+        exe.run(duration_s=5.0)
+    finally:
+        stop.set()
+        th.join()
+    assert len(seen) > 10
+    ticks = [s[0] for s in seen]
+    assert ticks == sorted(ticks)
+    for tick, t, tn in seen:
+        assert t == pytest.approx(tick * 0.01, abs=1e-9)
+        assert tn == pytest.approx(t, abs=1e-6)
