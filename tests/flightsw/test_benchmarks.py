@@ -29,7 +29,9 @@ def test_control_tick_json_keys(capsys):
               ["--json", "--seconds", "0.5", "--repeat", "1", "--arch", "lq-alloc"])
     for k in ("mean_us", "p50_us", "p99_us", "max_us"):
         assert r[k] > 0.0
-    assert set(r["archs"]["lq-alloc"]["stages"]) == {"guide", "compute", "allocate"}
+    assert set(r["archs"]["lq-alloc"]["stages"]) == {
+        "nav_input", "commander", "guidance", "controller", "allocator", "actuator_output"}
+    assert r["archs"]["lq-alloc"]["flight_log_drain"]["max_us"] > 0.0
 
 
 def test_scenarios_quick_table(capsys):
