@@ -44,7 +44,7 @@ from flightsw.launch import (
     seconds,
     telemetry_arrays,
 )
-from sim.config import ConfigError
+from src_common.config import ConfigError
 
 NAME = "flightsw run"
 

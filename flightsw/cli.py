@@ -22,7 +22,7 @@ from flightsw.launch import (
     seconds,
     seed,
 )
-from sim.config import ConfigError
+from src_common.config import ConfigError
 
 # name -> (module, function, one line for the help); a command whose module is
 # not in this checkout is left out of the help and refused

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.config import ConfigError, Section, load_yaml, resolve_config
+from src_common.config import ConfigError, Section, load_yaml, resolve_config
 
 EXIT_OK = 0
 EXIT_FLIGHT = 1  # the flight ended in a latched fault (failsafe) or the arm was refused
@@ -168,7 +168,7 @@ def out_dir(path: str, what: str = "--out") -> Path:
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:
-    """:func:`sim.config.load_yaml`, with a binary or non-UTF-8 file named as such."""
+    """:func:`src_common.config.load_yaml`, with a binary or non-UTF-8 file named as such."""
     try:
         return load_yaml(path)
     except UnicodeDecodeError:
@@ -240,7 +240,7 @@ def check_flight_inputs(cfg: Section, mission: str | None) -> tuple[Any, Any]:
     from flightsw.control.weights import load_weights
     from flightsw.guidance import load_mission
     from flightsw.mission_check import require_in_envelope
-    from sim.config import load_airframe
+    from src_common.config import load_airframe
 
     af = load_airframe(cfg.str("airframe", "default"))
     load_weights(cfg.str("weights", "ours"))

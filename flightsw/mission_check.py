@@ -44,13 +44,13 @@ from typing import Any
 
 import numpy as np
 
-from sim.config import ConfigError
+from src_common.config import ConfigError
 
 DEG = math.pi / 180.0
 #: altitudes sampled along each leg, start to end
 SAMPLES = 9
 
-# USSA-1976 below 20 km (the thesis' ISA block; sim/atmosphere.py has the whole
+# USSA-1976 below 20 km (the thesis' ISA block; src_common/atmosphere.py has the whole
 # standard, compiled with numba, which the onboard start does without).
 _R_AIR = 8314.32 / 28.9644  # J/(kg K)
 _GAMMA = 1.4

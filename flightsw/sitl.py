@@ -51,7 +51,7 @@ from flightsw.launch import (
     speed,
     telemetry_arrays,
 )
-from sim.config import ConfigError
+from src_common.config import ConfigError
 
 NAME = "flightsw sitl"
 #: wall seconds to wait for the simulator's "listening" line (a cold numba cache

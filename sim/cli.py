@@ -12,7 +12,7 @@ import sys
 
 import numpy as np
 
-from sim.config import ConfigError
+from src_common.config import ConfigError
 
 HELP = """\
 The SRC airframe model: aerodynamic database, trim and linear models, simulation.
@@ -65,8 +65,8 @@ def _aero_coeffs(argv: list[str]) -> int:
     a = ap.parse_args(argv)
 
     from sim.aero.buildup import AeroModel
-    from sim.atmosphere import isa
-    from sim.config import load_airframe
+    from src_common.atmosphere import isa
+    from src_common.config import load_airframe
 
     af = load_airframe(a.airframe)
     model = AeroModel.load(af)

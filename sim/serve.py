@@ -31,13 +31,15 @@ import struct
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from sim import wire
-from sim.state import N_ACT, N_NAV, N_STATE, NAV_ACT, NAV_T, NAV_VT, NAV_X, THETA, Q, U
-from sim.wire import ByeReason, Header, Mode, MsgType, VectorPacket, WireError
+from src_common import wire
+from src_common.config import ConfigError, Section, load_yaml, resolve_config
+from src_common.state import N_ACT, N_NAV, N_STATE, NAV_ACT, NAV_T, NAV_VT, NAV_X, THETA, Q, U
+from src_common.wire import ByeReason, Header, Mode, MsgType, VectorPacket, WireError
 
 
 class FakeSimulator:
@@ -380,8 +382,8 @@ class SimServer:
 def _make_sim(args: argparse.Namespace) -> Any:
     if args.fake:
         return FakeSimulator(dt=args.dt, seed=args.seed)
-    from sim.config import load_airframe
-    from sim.model import Simulator  # the full model; not needed for --fake
+    from sim.model import Simulator
+    from src_common.config import load_airframe  # the full model; not needed for --fake
 
     return Simulator(load_airframe(args.airframe), dt=args.dt,
                      turbulence=args.turbulence, seed=args.seed)
@@ -452,11 +454,42 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 
+@dataclass(frozen=True)
+class ServerDefaults:
+    """The server's side of ``config/hal/sitl.yaml`` (the SITL link's one config)."""
+
+    source: str
+    port: int
+    mode: str
+    server_dt_s: float
+    server_speed: float
+    server_client_timeout_s: float
+
+
+def load_server_defaults(name_or_path: str = "sitl") -> ServerDefaults:
+    """Port, mode and ``server:`` keys of ``config/hal/sitl.yaml``.
+
+    Read here with the shared loader (the flight software's HAL reads the
+    rest of the file), so the simulator does not import the flight software.
+    """
+    path = resolve_config(name_or_path, "hal")
+    root = Section(load_yaml(path), path)
+    port = root.int("port", min=0)
+    if port > 65535:
+        raise ConfigError(path, "port", f"must be <= 65535, got {port}")
+    srv = root.section("server")
+    return ServerDefaults(
+        source=str(path), port=port,
+        mode=root.str("mode", "lockstep", choices=("lockstep", "realtime")),
+        server_dt_s=srv.float("dt_s", positive=True),
+        server_speed=srv.float("speed", 1.0, positive=True),
+        server_client_timeout_s=srv.float("client_timeout_s", positive=True),
+    )
+
+
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     """Arguments of ``sim serve`` (``sim/cli.py`` can pass its sub-parser)."""
-    from flightsw.hal.config import load_sitl_config
-
-    cfg = load_sitl_config()
+    cfg = load_server_defaults()
     p = parser or _Parser(prog=f"{_command()} serve", description=SERVE_DESCRIPTION,
                           formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--port", type=_int_in(0, 65535), default=cfg.port,
@@ -496,8 +529,6 @@ def main(argv: list[str] | None = None) -> int:
     0 after a stop (Ctrl-C, SIGTERM, idle exit); 2 for a bad argument or
     config, or a port in use (one line on stderr, before anything is built).
     """
-    from flightsw.hal.config import load_sitl_config
-
     args = build_parser().parse_args(argv)
     prog = f"{_command()} serve"
     stopping: list[int] = []
@@ -512,7 +543,7 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
-    cfg = load_sitl_config()
+    cfg = load_server_defaults()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         # the port first: a port in use fails at once, before the model is built

@@ -306,6 +306,22 @@ def _serve(*args):
                             stderr=subprocess.PIPE, text=True, cwd=REPO)
 
 
+def test_sim_serve_reads_its_defaults_without_the_flight_software():
+    code = ("import sys, sim.serve as s; s.build_parser(); d = s.load_server_defaults(); "
+            "print([m for m in sys.modules if m.split('.')[0] == 'flightsw'], d.port)")
+    p = subprocess.run([PY, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert p.returncode == 0, p.stderr
+    from flightsw.hal.config import load_sitl_config
+
+    cfg = load_sitl_config()
+    assert p.stdout.split() == ["[]", str(cfg.port)]
+    from sim.serve import load_server_defaults
+
+    d = load_server_defaults()
+    assert (d.mode, d.server_dt_s, d.server_speed, d.server_client_timeout_s) == (
+        cfg.mode, cfg.server_dt_s, cfg.server_speed, cfg.server_client_timeout_s)
+
+
 def test_sim_serve_port_in_use_is_one_line():
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))

@@ -20,7 +20,7 @@ from flightsw.mission_check import (
     load_flight_envelope,
     require_in_envelope,
 )
-from sim.config import ConfigError, load_airframe
+from src_common.config import ConfigError, load_airframe
 
 AF = load_airframe("default")
 LIFT = LiftTable.for_airframe(AF)
