@@ -91,10 +91,9 @@ health:
   max_overruns_per_update: 0    # any task over its budget is reported
   # Fraction of control ticks with allocator demand unmet (the controller's
   # `saturated`) in an update. Measured per second (scenarios, lq-alloc, seed 0):
-  # 0 in calm air (hold, turn, 10 m/s descent) and light turbulence (hold); hold
-  # in moderate turbulence 1.7 %
-  # overall, worst second 14 %; the 10 m/s descent in moderate turbulence 13 %
-  # overall, whole seconds at 100 %. Above the hold's worst second: the aircraft
-  # held at its authority, not a gust passing.
+  # 0 in calm air (hold, turn, 10 m/s descent) and light turbulence (hold);
+  # hold in moderate turbulence 1.7 % overall, worst second 14 %; the 10 m/s
+  # descent in moderate turbulence 13 % overall, whole seconds at 100 %. Above
+  # the hold's worst second: the aircraft held at its authority, not a gust.
   max_unmet_fraction: 0.2
   history: 64                   # events kept for the log and telemetry
