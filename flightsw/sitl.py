@@ -428,7 +428,8 @@ def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
     if stats is None and flight_wall0 is not None:
         stats = exe.stats() if exe is not None else {}
     summary = _summary(a, plan, app, hal, stats or {}, faulted, stopped_by, refused,
-                       cpus, rt_error, qos_fd, wall0, flight_wall0, flight_wall, sim_rc)
+                       cpus, rt_error, qos_fd, wall0, flight_wall0, flight_wall, sim_rc,
+                       progress)
     text = dumps(summary)
     (plan.out / "summary.json").write_text(text + "\n")
     print(text)
@@ -445,7 +446,7 @@ def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
 def _summary(a: Any, plan: Plan, app: Any, hal: Any, stats: dict, faulted: tuple,
              stopped_by: str | None, refused: str | None, cpus: Any, rt_error: str | None,
              qos_fd: Any, wall0: float, flight_wall0: float | None, flight_wall: float,
-             sim_rc: int | None) -> dict[str, Any]:
+             sim_rc: int | None, progress: Progress) -> dict[str, Any]:
     log = telemetry_arrays(app, plan.log_dir)
     np.savez_compressed(plan.out / "flight_log.npz", **log)
     summary = flight_summary(app, log)
@@ -484,8 +485,9 @@ def _summary(a: Any, plan: Plan, app: Any, hal: Any, stats: dict, faulted: tuple
         try:
             from flightsw.plots import plot_flight
 
-            summary["plots"] = plot_flight(log, plan.out, "sitl",
-                                           title=f"SITL: {app.mission.name}")
+            with progress.step("drawing the plots", "plots drawn"):
+                summary["plots"] = plot_flight(log, plan.out, "sitl",
+                                               title=f"SITL: {app.mission.name}")
         except ImportError:
             summary["plots"] = "matplotlib not installed (pip install '.[plot]')"
     summary, bad = clean_json(summary)
