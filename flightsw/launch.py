@@ -242,9 +242,15 @@ def check_flight_inputs(cfg: Section, mission: str | None) -> tuple[Any, Any]:
     from flightsw.mission_check import require_in_envelope
     from src_common.config import load_airframe
 
-    af = load_airframe(cfg.str("airframe", "default"))
+    airframe = cfg.str("airframe", "default")
+    mission = mission or cfg.str("mission", "default")
+    # read each file once here first: a binary file is named as such, not as
+    # a codec error from deep inside a loader
+    read_yaml(resolve_config(airframe, "airframe"))
+    read_yaml(resolve_config(mission, "missions"))
+    af = load_airframe(airframe)
     load_weights(cfg.str("weights", "ours"))
-    m = load_mission(mission or cfg.str("mission", "default"))
+    m = load_mission(mission)
     require_in_envelope(m, af)
     return af, m
 

@@ -194,6 +194,13 @@ def test_binary_config_is_named_as_not_yaml(tmp_path, capsys, nothing_starts):
     assert str(p) in line and "not a UTF-8 YAML file" in line
     assert run_app.main(["--config", str(p)]) == 2
     assert "not a UTF-8 YAML file" in _one_line(capsys.readouterr().err)
+    assert sitl.main(["--mission", str(p)]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert str(p) in line and "not a UTF-8 YAML file" in line
+    airframe = _flight_cfg(tmp_path, GOOD + f"airframe: {p}\n")
+    assert sitl.main(["--config", airframe]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert str(p) in line and "not a UTF-8 YAML file" in line
 
 
 def test_missing_config_and_mission_are_named(tmp_path, capsys, nothing_starts):
