@@ -12,8 +12,10 @@ import numpy as np
 import pytest
 
 from flightsw.executive import Executive, load_executive_config
+from flightsw.flightlog import read_log
 from flightsw.hal.inproc import InprocHal
-from flightsw.vehicle import FlightApp, main
+from flightsw.sitl import main
+from flightsw.vehicle import FlightApp
 from src_common.config import Section, load_yaml, resolve_config
 
 pytestmark = pytest.mark.slow
@@ -32,22 +34,26 @@ def _sitl_flight(tmp_path, name):
     rc = main(["--duration", str(DURATION), "--turbulence", "light", "--seed", str(SEED),
                "--out", str(out), "--no-plots"])
     assert rc == 0
-    with np.load(out / "flight_log.npz") as z:
-        log = {k: z[k] for k in z.files}
-    return log, json.loads((out / "summary.json").read_text())
+    return read_log(out).records, json.loads((out / "summary.json").read_text())
 
 
-def _inproc_flight():
+def _inproc_flight(tmp_path):
     from sim.model import Simulator
 
     sim = Simulator("default", dt=0.01, turbulence="light", seed=SEED)
     hal = InprocHal(sim)
-    app = FlightApp(hal, _cfg())
+    app = FlightApp(hal, _cfg(), log_dir=tmp_path / "inproc")
     exe = Executive(hal, load_executive_config())
     app.bind(exe)
-    hal.arm()
+    assert app.engage().accepted
     exe.run(duration_s=DURATION)
-    return app.trimmed_log()
+    app.close()
+    return read_log(tmp_path / "inproc").records
+
+
+#: what the flight software saw and did each tick (the record's time stamps
+#: differ: SITL's HAL time starts at the server's first state)
+FIELDS = ("nav", "x_ref", "u_cmd", "u_out", "unmet", "mode")
 
 
 def test_sitl_flight_repeats_bit_for_bit_and_matches_in_process(tmp_path):
@@ -55,15 +61,15 @@ def test_sitl_flight_repeats_bit_for_bit_and_matches_in_process(tmp_path):
     b, _ = _sitl_flight(tmp_path, "b")
     assert summary["failsafe_during_flight"] is False
     assert summary["executive"]["slips"] == 0
-    assert a["t"].size > 0.9 * DURATION * 20  # telemetry at 20 Hz for the whole flight
-    for k in ("x", "surfaces", "thrust", "u"):
+    assert summary["final_mode"] == "mission"
+    assert a.size == round(DURATION * 100)  # every control tick of the flight is in the log
+    for k in FIELDS:
         assert np.array_equal(a[k], b[k]), k
-    c = _inproc_flight()
-    n = min(a["t"].size, c["t"].size)
-    assert n > 0.9 * DURATION * 20
-    for k in ("x", "surfaces", "thrust", "u"):
-        assert np.array_equal(a[k][:n], c[k][:n]), k
+    c = _inproc_flight(tmp_path)
+    assert c.size == a.size
+    for k in FIELDS:
+        assert np.array_equal(a[k], c[k]), k
     # and it is a flight, not a resting state (how well it flies in turbulence is
     # the scenarios' business, not this test's)
-    assert a["x"][n - 1, 0] - a["x"][0, 0] > 1000.0
-    assert np.ptp(a["surfaces"][:, 1]) > 0.0
+    assert a["nav"][-1, 1] - a["nav"][0, 1] > 1000.0
+    assert np.ptp(a["nav"][:, 21]) > 0.0
