@@ -53,9 +53,12 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     """Read a YAML mapping; syntax errors name the file and line."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(path, "<file>", f"cannot read: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(path, "<file>", f"not a UTF-8 YAML file (byte {exc.start} is "
+                          f"0x{exc.object[exc.start]:02x})") from exc
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:

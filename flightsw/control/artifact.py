@@ -49,6 +49,9 @@ PROVENANCE_KEY = "provenance"
 # ``flightsw/control`` holds the design and the schedule's own storage.
 # Table builders in sim/aero and runtime modules in flightsw/control are
 # included too: an edit there costs a rebuild, a missed input costs stale gains.
+#: files of those packages that the design never runs: the command lines, the
+#: SITL server and the figures (editing them must not make a schedule stale)
+CODE_EXCLUDED = frozenset({"sim/__main__.py", "sim/cli.py", "sim/serve.py", "sim/aero/plot.py"})
 CODE_GROUPS: dict[str, tuple[str, ...]] = {
     "code:sim": ("sim",),
     "code:src_common": ("src_common",),
@@ -287,8 +290,9 @@ def code_files(code_root: Path, group: str) -> dict[str, Path]:
         paths = [p] if p.suffix == ".py" else sorted(
             q for q in p.rglob("*.py") if "__pycache__" not in q.parts)
         for q in paths:
-            if q.is_file():
-                out[q.relative_to(code_root).as_posix()] = q
+            rel = q.relative_to(code_root).as_posix()
+            if q.is_file() and rel not in CODE_EXCLUDED:
+                out[rel] = q
     return dict(sorted(out.items()))
 
 

@@ -33,6 +33,7 @@ def tree(tmp_path: Path) -> tuple[Path, Path]:
     src = tmp_path / "src"
     skip = shutil.ignore_patterns("__pycache__", "datcom", "*.nbi", "*.nbc")
     shutil.copytree(ROOT / "sim", src / "sim", ignore=skip)
+    shutil.copytree(ROOT / "src_common", src / "src_common", ignore=skip)
     (src / "flightsw").mkdir()
     shutil.copy(ROOT / "flightsw" / "__init__.py", src / "flightsw" / "__init__.py")
     shutil.copytree(ROOT / "flightsw" / "control", src / "flightsw" / "control", ignore=skip)
@@ -161,7 +162,7 @@ def test_the_hashed_sources_cover_every_file_the_design_reads():
     got = json.loads(r.stdout.splitlines()[-1])
     p = art.compute_provenance(SPEC)
     ours = {str((ROOT / rel).resolve()) for rel in p.files}
-    repo = (ROOT / "sim", ROOT / "flightsw", ROOT / "config")
+    repo = (ROOT / "sim", ROOT / "src_common", ROOT / "flightsw", ROOT / "config")
     used = {str(Path(f).resolve()) for f in got["modules"]
             if any(Path(f).resolve().is_relative_to(d) for d in repo)}
     assert used and used <= ours, sorted(used - ours)
@@ -247,13 +248,13 @@ def test_onboard_without_the_simulator_the_unmade_checks_are_named(tree, tmp_pat
     got = art.load_schedule_artifact(path, SPEC.expect(), code, cfg)
     assert set(got.unchecked) == {"aero_tables", "code:sim"}
     assert set(got.checked) == {"airframe", "weights", "allocation", "code:flightsw.control",
-                                "arguments"}
+                                "code:src_common", "arguments"}
     # and with no config either: only the flight software's own sources are compared
     empty = tmp_path / "noconfig"
     empty.mkdir()
     got = art.load_schedule_artifact(path, SPEC.expect(), code, empty)
     assert set(got.unchecked) == {*art.DATA_INPUTS, "code:sim"}
-    assert set(got.checked) == {"code:flightsw.control", "arguments"}
+    assert set(got.checked) == {"code:flightsw.control", "code:src_common", "arguments"}
 
 
 def test_a_missing_or_foreign_file_names_the_file_and_the_command(tmp_path):
