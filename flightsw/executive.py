@@ -370,6 +370,7 @@ class Executive:
         # (no extra clock readings), same bins as a task.
         self.chain_hist = _LogHist(cfg.exec_min_s, cfg.exec_max_s, cfg.exec_bins)
         self.events: deque[dict[str, Any]] = deque(maxlen=cfg.max_events)
+        self.event_count = 0  # events since start (the deque keeps the last max_events)
         self._health_div = int(round(cfg.base_rate_hz / cfg.health_rate_hz))
         self._health_state: dict[str, str] = {}
         self._seen_health: set[str] = set()
@@ -691,6 +692,7 @@ class Executive:
         if detail is not None:
             ev["detail"] = detail
         self.events.append(ev)
+        self.event_count += 1
         if self.on_event is not None:
             try:
                 self.on_event(ev)

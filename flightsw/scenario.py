@@ -197,7 +197,7 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
     log_alpha = np.zeros(n)
     log_sat = np.zeros(n, dtype=bool)
     log_flap = np.zeros(n)  # flap command minus its scheduled trim (the secondary use)
-    nav = app.nav
+    nav = sim.nav  # what the simulator did (the chain's own nav is in the record)
     exe.start()
     for k in range(n + 1):
         exe.tick()

@@ -213,6 +213,10 @@ def build_parser(prog: str | None = None) -> Parser:
                     help="Dryden turbulence level (default: none)")
     ap.add_argument("--seed", type=seed, default=0, metavar="N",
                     help="turbulence seed, 0..4294967295 (default 0)")
+    ap.add_argument("--freeze-nav-at", type=seconds, default=None, metavar="S",
+                    help="fault injection: the simulator's nav output freezes at simulated "
+                         "time S (a frozen INS); the nav gate's designed response follows "
+                         "(docs/navgate.md)")
     ap.add_argument("--out", default="out/sitl", metavar="DIR",
                     help="folder for summary, log, statistics and plots (default: out/sitl)")
     ap.add_argument("--no-plots", action="store_true", help="do not draw the plots")
@@ -269,6 +273,8 @@ def _spawn_server(a: Any) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "sim", "serve", "--port", "0",
            "--realtime" if a.realtime else "--lockstep", "--speed", repr(a.speed),
            "--turbulence", a.turbulence, "--seed", str(a.seed), "--idle-exit", "30"]
+    if a.freeze_nav_at is not None:
+        cmd += ["--freeze-nav-at", repr(a.freeze_nav_at)]
     try:
         # Its own session: a Ctrl-C at the terminal reaches us only, and we
         # stop the flight before we stop the simulator (not both at once).

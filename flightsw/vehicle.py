@@ -7,7 +7,11 @@ flight goes through the same tick path. The control chain's tasks, in their
 order every tick (``config/executive.yaml``):
 
 ``nav_input``
-    read the HAL's nav vector;
+    read the HAL's nav vector and pass it through the nav gate
+    (:mod:`flightsw.navgate`): valid, finite, fresh, inside the envelope. On
+    a dropout the chain holds its last commands on a propagated state; after
+    the gate's timeout its configured action is taken (``terminate``: the
+    commander's termination set; ``hold_trim``: the scheduled trim);
 ``commander``
     apply the mode changes asked for since the last tick (arming, modes,
     failsafes: :mod:`flightsw.commander`) and re-anchor guidance and the
@@ -25,7 +29,8 @@ order every tick (``config/executive.yaml``):
 
 Then at their own rates: ``telemetry`` (the latest record, for the link),
 ``flight_log`` (every record to the log, :mod:`flightsw.flightlog`) and
-``health_report``.
+``health_report`` (the health word, :mod:`flightsw.health`; a task fault is a
+failsafe source for the commander).
 
 In ``standby`` the chain does not run: it is reset onto the measured
 actuator positions at engagement, so arming is bumpless. ``terminate`` puts
@@ -39,7 +44,9 @@ from pathlib import Path
 
 import numpy as np
 
-from flightsw.commander import Commander, Mode, load_commander_config
+from flightsw.commander import Commander, FailsafeAction, Mode, load_commander_config
+from flightsw.health import CHAIN_FAULT, TASK_FAULT, HealthMonitor, UnmetCounter, collect_inputs
+from flightsw.navgate import NavGate, NavPhase
 from flightsw.prearm import load_prearm_config, run_prearm
 from flightsw.record import RecordRing, new_record
 from src_common.config import Section
@@ -135,6 +142,11 @@ class FlightApp:
         self.force_output = self.arch == "thesis-force"
         self.commander = Commander(load_commander_config())
         self.prearm_cfg = load_prearm_config()
+        self.gate = NavGate()
+        self.health = HealthMonitor()
+        self.health_word = 0
+        self.unmet_count = UnmetCounter()
+        self._hold_trim = False  # the nav gate's hold_trim action is in force
         self.nav = np.zeros(N_NAV)
         # Mission time = the nav's own time stamp (simulated time since the
         # simulator's start) when the world is a simulation running on a wall
@@ -242,11 +254,28 @@ class FlightApp:
     # ------------------------------------------------------------ the tasks
     # Each takes the HAL time of the tick.
     def nav_input(self, t: float) -> None:
-        self.nav[:] = self.hal.read_nav()
+        hal = self.hal
+        gate = self.gate
+        gate.check(hal.read_nav(), t, hal.nav_valid(), hal.nav_age_s())
+        self.nav[:] = gate.nav_for_control
+        if gate.action_due and self._active:
+            self._nav_lost(t)
+        elif self._hold_trim and gate.phase == NavPhase.OK:
+            self._hold_trim = False  # good data again: the chain flies from here
         if not self._clock_known:
             self.mission_clock_nav = bool(getattr(self.hal, "world_time_from_nav", False)
                                           and not self.hal.lockstep)
             self._clock_known = True
+
+    def _nav_lost(self, t: float) -> None:
+        """The nav gate's timeout: its configured action (off the per-tick path)."""
+        if self.gate.action == "terminate":
+            self.commander.failsafe(t, FailsafeAction.TERMINATE, "nav lost: gate timeout")
+        else:
+            # hold_trim: surfaces and throttle to the scheduled trim until good
+            # data return, then hold from where the aircraft is
+            self._hold_trim = True
+            self.commander.failsafe(t, FailsafeAction.HOLD, "nav lost: trim held")
 
     def _clock(self, t: float) -> float:
         return float(self.nav[NAV_T]) if self.mission_clock_nav else t
@@ -291,12 +320,14 @@ class FlightApp:
             self.commander.mission_finished(t)
 
     def controller(self, t: float) -> None:
-        if self._active:
+        # on a nav dropout the chain holds its last commands: nothing integrates
+        if self._active and not self.gate.hold_outputs:
             self.chain.compute(self.nav)
 
     def allocator(self, t: float) -> None:
-        if self._active:
+        if self._active and not self.gate.hold_outputs:
             self.chain.allocate(self.dt)
+            self.unmet_count.add(self.chain.ctrl.saturated)
 
     def actuator_output(self, t: float) -> None:
         hal = self.hal
@@ -305,6 +336,8 @@ class FlightApp:
             hal.write_actuators(self.commander.termination_outputs)
         elif not self._active:
             hal.write_actuators(hal.limits.failsafe)  # disarmed: the HAL emits failsafe
+        elif self._hold_trim:
+            hal.write_actuators(self.chain.ctrl.u_trim)
         elif self.force_output:
             hal.write_forces(self.chain.output)
         else:
@@ -328,9 +361,12 @@ class FlightApp:
         r["mode"] = self._status.mode
         r["armed"] = self._status.armed
         r["saturated"] = ctrl.saturated
+        r["nav_status"] = self.gate.status
+        r["health"] = self.health_word
         exe = self._exe
         if exe is not None:
             r["slips"] = exe.slips
+            r["events"] = exe.event_count
         self._tick += 1
         self.ring.publish(r)
 
@@ -343,7 +379,12 @@ class FlightApp:
             self.log_task.run(t)
 
     def health_report(self, t: float) -> None:
-        pass
+        mon = self.health
+        self.health_word = mon.update(t, collect_inputs(self._exe, self.gate, self.hal,
+                                                        self.unmet_count))
+        for ev in mon.last_events:
+            if ev.set and ev.flag in (TASK_FAULT, CHAIN_FAULT):
+                self.commander.failsafe_source(t, "task_fault", f"{ev.name}: {ev.detail}")
 
     def bind(self, exe) -> None:
         self._exe = exe

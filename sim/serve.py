@@ -116,8 +116,13 @@ class SimServer:
     def __init__(self, sim: Any, sock: socket.socket, mode: Mode = Mode.LOCKSTEP,
                  speed: float = 1.0, client_timeout_s: float = 2.0, idle_exit_s: float = 0.0,
                  clock: Callable[[], float] = time.monotonic,
-                 log: Callable[[str], None] | None = None):
+                 log: Callable[[str], None] | None = None,
+                 freeze_nav_at_s: float | None = None):
         self.sim = sim
+        # fault injection: from this simulated time on, every STATE carries the
+        # nav of that time (an INS that froze; its own time stamp stops too)
+        self.freeze_nav_at_s = freeze_nav_at_s
+        self._frozen: np.ndarray | None = None
         self.sock = sock
         self.mode = Mode(mode)
         self.speed = float(speed)
@@ -160,8 +165,15 @@ class SimServer:
     # ------------------------------------------------------------ messages
     def _cache_state(self) -> None:
         """Put the simulator's current nav into the STATE packet for ``last_seq``."""
-        self.state.vec[:] = self.sim.nav
-        self.state.stamp(self.session, self.last_seq, float(self.sim.t))
+        t = float(self.sim.t)
+        fz = self.freeze_nav_at_s
+        if fz is not None and t >= fz - 1e-9:
+            if self._frozen is None:
+                self._frozen = np.array(self.sim.nav, dtype=float)
+            self.state.vec[:] = self._frozen
+        else:
+            self.state.vec[:] = self.sim.nav
+        self.state.stamp(self.session, self.last_seq, t)
 
     def _send(self, data: bytes | bytearray, addr: tuple[str, int]) -> None:
         try:
@@ -515,6 +527,11 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="serve a toy simulator (tests; no aerodynamic model)")
     p.add_argument("--idle-exit", type=_finite("number of seconds", 0.0, True), default=0.0,
                    metavar="S", help="exit after S seconds without a datagram (0: never)")
+    p.add_argument("--freeze-nav-at", type=_finite("simulated time in seconds", 0.0, True),
+                   default=None, metavar="S",
+                   help="fault injection: from simulated time S on, every STATE carries the "
+                        "nav of time S (a frozen INS, time stamp included); the aircraft "
+                        "flies on")
     return p
 
 
@@ -563,7 +580,7 @@ def main(argv: list[str] | None = None) -> int:
     mode = Mode.LOCKSTEP if args.mode == "lockstep" else Mode.REALTIME
     server = SimServer(sim, sock, mode, speed=args.speed,
                        client_timeout_s=cfg.server_client_timeout_s,
-                       idle_exit_s=args.idle_exit)
+                       idle_exit_s=args.idle_exit, freeze_nav_at_s=args.freeze_nav_at)
     if stopping:
         server.stop()
     port = sock.getsockname()[1]
