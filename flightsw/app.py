@@ -301,6 +301,15 @@ def _summary(plan: Plan, app: Any, stats: dict, faulted: tuple, stopped_by: str 
         "failsafe_during_flight": faulted[0],
         "failsafe_reason": faulted[1] if faulted[0] else None,
     })
+    vehicle = getattr(app, "vehicle_summary", None)
+    if callable(vehicle):
+        v = vehicle()
+        summary["vehicle"] = v
+        if v["commander"]["failsafe"] != "none" and not faulted[0]:
+            # a failsafe action of the commander (nav lost, task fault) is one too
+            summary["failsafe_during_flight"] = True
+            summary["failsafe_reason"] = (f"{v['commander']['failsafe']}: "
+                                          f"{v['commander']['failsafe_reason']}")
     summary, bad = clean_json(summary)
     summary["nonfinite_fields"] = bad
     return summary

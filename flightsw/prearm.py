@@ -22,7 +22,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from src_common.config import ConfigError, Section, config_dir, load_yaml
-from src_common.state import NAV_ALPHA, NAV_ALT, NAV_MACH, NAV_X, PHI
+from src_common.state import NAV_ALPHA, NAV_ALT, NAV_MACH, NAV_NAMES, NAV_QBAR, NAV_X, PHI
 
 DEG = math.pi / 180.0
 
@@ -61,13 +61,20 @@ class PrearmConfig:
 
 
 def check_nav_valid(valid: bool, nav: np.ndarray, age_s: float, max_age_s: float) -> Check:
-    """The nav input is flagged valid, entirely finite and no older than ``max_age_s``."""
+    """The nav input is flagged valid, finite where the chain reads it and no older than
+    ``max_age_s``.
+
+    The chain reads the time, the 12-state and the air data (up to dynamic
+    pressure); thrust and the surface positions may be unmeasured (NaN on an
+    INS that does not see them), as the nav gate also allows.
+    """
     name = "nav_valid"
     if not valid:
         return Check(name, False, "nav input not valid")
-    bad = np.flatnonzero(~np.isfinite(nav))
+    bad = np.flatnonzero(~np.isfinite(nav[:NAV_QBAR + 1]))
     if bad.size:
-        return Check(name, False, f"nav not finite at index {int(bad[0])}")
+        return Check(name, False, f"nav not finite at index {int(bad[0])} "
+                     f"({NAV_NAMES[int(bad[0])]})")
     if not math.isfinite(age_s) or age_s > max_age_s:
         return Check(name, False, f"nav {age_s:.3g} s old (limit {max_age_s:.3g} s)")
     return Check(name, True, f"nav {age_s:.3g} s old")

@@ -25,16 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from src_common.state import ACT_NAMES, N_ACT, N_NAV, N_STATE, STATE_NAMES
+from src_common.state import ACT_NAMES, N_ACT, N_NAV, N_STATE, NAV_NAMES, STATE_NAMES
 
-#: Nav vector element names, ``src_common/state.py`` layout (the same names as
-#: ``sim.model.NAV_NAMES``, repeated here so the onboard software need not
-#: import the simulator; a test keeps the two equal).
-NAV_NAMES: tuple[str, ...] = (
-    ("t",) + STATE_NAMES
-    + ("alpha", "beta", "airspeed", "mach", "alt", "qbar", "thrust")
-    + ("rudder_pos", "elevon_left_pos", "elevon_right_pos", "flap_pos", "throttle_pos", "clamp")
-)
 #: Generalised force axes of the allocator's demand (body axes).
 AXIS_NAMES: tuple[str, ...] = ("X", "Y", "Z", "L", "M", "N")
 

@@ -238,6 +238,26 @@ class FlightApp:
 
         return MODE_NAMES[self._status.mode]
 
+    def vehicle_summary(self) -> dict:
+        """The commander's, the nav gate's and the health monitor's account of the
+        flight (for a launcher's summary; formats strings: not per tick)."""
+        from flightsw.commander import ACTION_NAMES, MODE_NAMES
+        from flightsw.health import flag_names
+
+        st = self.commander.state
+        g = self.gate
+        return {
+            "commander": {"mode": MODE_NAMES[st.mode], "failsafe": ACTION_NAMES[st.failsafe],
+                          "failsafe_reason": st.failsafe_reason or None,
+                          "transitions": [str(tr) for tr in self.commander.history]},
+            "nav_gate": {"dropouts": g.dropouts, "timeouts": g.timeouts,
+                         "recoveries": g.recoveries, "rejected_samples": g.rejected,
+                         "out_of_envelope_samples": g.out_of_envelope},
+            "health": {"word": self.health_word, "flags": flag_names(self.health_word),
+                       "events": [f"{e.t:.2f} s: {e.name} {'set' if e.set else 'cleared'}"
+                                  f" ({e.detail})" for e in self.health.events]},
+        }
+
     def on_reset(self) -> None:
         """The simulator was reset (or the link re-established as a new session):
         re-engage the current mode from the next nav sample."""

@@ -52,12 +52,12 @@ from src_common.state import (
     NAV_BETA,
     NAV_CLAMP,
     NAV_MACH,
+    NAV_NAMES,
     NAV_QBAR,
     NAV_T,
     NAV_THRUST,
     NAV_VT,
     NAV_X,
-    STATE_NAMES,
     THROTTLE,
 )
 
@@ -74,12 +74,6 @@ TURBULENCE_STARTS = ("stationary", "rest")
 _W_AERO, _W_ENG, _W_F, _W_M, _W_GB = 0, 6, 12, 15, 18
 N_WORK = 21
 
-NAV_NAMES = (
-    ("t",) + STATE_NAMES
-    + ("alpha", "beta", "airspeed", "mach", "alt", "qbar", "thrust")
-    + ("rudder_pos", "elevon_left_pos", "elevon_right_pos", "flap_pos", "throttle_pos", "clamp")
-)
-assert len(NAV_NAMES) == N_NAV
 # slices are not numba constants; their starts are
 _NAV_X0 = NAV_X.start
 _NAV_ACT0 = NAV_ACT.start

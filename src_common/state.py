@@ -27,6 +27,13 @@ NAV_ALPHA, NAV_BETA, NAV_VT, NAV_MACH, NAV_ALT, NAV_QBAR, NAV_THRUST = range(13,
 NAV_ACT = slice(20, 25)
 NAV_CLAMP = 25
 N_NAV = 26
+#: names of the nav vector's elements, in order (logs, CSV columns, messages)
+NAV_NAMES: tuple[str, ...] = (
+    ("t",) + STATE_NAMES
+    + ("alpha", "beta", "airspeed", "mach", "alt", "qbar", "thrust")
+    + ("rudder_pos", "elevon_left_pos", "elevon_right_pos", "flap_pos", "throttle_pos", "clamp")
+)
+assert len(NAV_NAMES) == N_NAV
 
 
 def empty_nav() -> np.ndarray:

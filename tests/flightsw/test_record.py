@@ -73,7 +73,7 @@ def test_fields_types_and_packed_layout():
 def test_element_names_follow_sim_layouts():
     from sim.model import NAV_NAMES as SIM_NAV_NAMES
 
-    assert NAV_NAMES == SIM_NAV_NAMES
+    assert NAV_NAMES is SIM_NAV_NAMES  # one list of names, in src_common.state
     assert ELEMENT_NAMES["nav"][S.NAV_THRUST] == "thrust"
     assert ELEMENT_NAMES["nav"][S.NAV_X.start + S.THETA] == "theta"
     assert ELEMENT_NAMES["x_ref"] == S.STATE_NAMES
