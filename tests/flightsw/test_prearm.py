@@ -77,9 +77,12 @@ def test_nav_valid():
     assert not c.ok and c.detail == "nav 0.25 s old (limit 0.1 s)"
     assert not check_nav_valid(True, nav, math.inf, 0.1).ok
     assert not check_nav_valid(True, nav, math.nan, 0.1).ok
+    # thrust and the surface positions may be unmeasured (an INS does not see them)
+    nav[19] = nav[20] = math.nan
+    assert check_nav_valid(True, nav, 0.0, 0.1).ok
     nav[7] = math.nan
     c = check_nav_valid(True, nav, 0.0, 0.1)
-    assert not c.ok and c.detail == "nav not finite at index 7"
+    assert not c.ok and c.detail == "nav not finite at index 7 (phi)"
 
 
 # ------------------------------------------------------------------ schedule
