@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -155,7 +154,7 @@ class LiftTable:
         """The tables the airframe names (``aero_tables``; "default": the shipped ones)."""
         name = getattr(airframe, "aero_tables", "default")
         if name in ("", "default"):
-            return cls(Path(str(resources.files("sim") / "data" / "aero_tables.npz")))
+            return cls(default_tables_path())
         return cls(name)
 
     def column(self, alt_m: float, mach: float) -> np.ndarray:
@@ -182,6 +181,14 @@ class LiftTable:
         if cl_req > col[-1]:
             return math.inf
         return float(np.interp(cl_req, col, self.alpha_rad))
+
+
+def default_tables_path() -> Path:
+    """The shipped aero tables, found beside the shared package without importing
+    the simulator (the onboard flight software must not import ``sim``)."""
+    import src_common
+
+    return Path(src_common.__file__).resolve().parent.parent / "sim" / "data" / "aero_tables.npz"
 
 
 @dataclass(frozen=True)

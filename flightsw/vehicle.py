@@ -129,7 +129,7 @@ class FlightApp:
         self.arch = spec.arch
         self.dt = 1.0 / load_executive_rate()
         if schedule is None:
-            from flightsw.scenario import schedule_for
+            from flightsw.control.artifact import schedule_for
 
             schedule = schedule_for(self.af, self.arch, spec.weights, spec.schedule_alts,
                                     spec.schedule_machs, self.dt, spec.actuators)
