@@ -38,16 +38,8 @@ prearm:
   # The gain schedule is stable where the aircraft is: every design point the
   # gains are blended from has its largest closed-loop real part below this.
   schedule_max_closed_loop_real_per_s: 0.0
-  # Where the aero tables have data (sim/data/aero_tables.npz) and the bank limit.
-  # Without this key the checks read the top-level `envelope:` section (same keys).
-  envelope:
-    mach_min: 0.08
-    mach_max: 0.7
-    altitude_min_m: 10.0
-    altitude_max_m: 12000.0
-    alpha_min_deg: -2.0
-    alpha_max_deg: 20.0
-    bank_max_deg: 60.0
+  # in_envelope checks the top-level `envelope:` section below (one envelope for
+  # the vehicle: the nav gate, the pre-arm checks and the mission check read it)
 
 # ---------------------------------------------------------------------- envelope
 # flightsw/navgate.py load_envelope(): the one flight envelope of the vehicle

@@ -43,91 +43,35 @@ from typing import Any
 
 import numpy as np
 
+from flightsw.navgate import Envelope, load_envelope
+from src_common.atmosphere import isa
 from src_common.config import ConfigError
 
 DEG = math.pi / 180.0
 #: altitudes sampled along each leg, start to end
 SAMPLES = 9
 
-# USSA-1976 below 20 km (the thesis' ISA block; src_common/atmosphere.py has the whole
-# standard, compiled with numba, which the onboard start does without).
-_R_AIR = 8314.32 / 28.9644  # J/(kg K)
-_GAMMA = 1.4
 _G0 = 9.80665
-_R0 = 6356766.0  # m, geopotential conversion
-_T_SL, _P_SL, _L0, _H1 = 288.15, 101325.0, -0.0065, 11000.0
-_T1 = _T_SL + _L0 * _H1
-_P1 = _P_SL * (_T_SL / _T1) ** (_G0 / _R_AIR / _L0)
 
 
 def isa_density_sound(h_m: float) -> tuple[float, float]:
-    """ISA density (kg/m^3) and speed of sound (m/s) at geometric altitude ``h_m``.
-
-    USSA-1976 troposphere and the isothermal layer above it (valid to 20 km,
-    well above the tables' 12 km).
-    """
-    H = _R0 * h_m / (_R0 + h_m)  # geopotential altitude
-    if H <= _H1:
-        T = _T_SL + _L0 * H
-        p = _P_SL * (_T_SL / T) ** (_G0 / _R_AIR / _L0)
-    else:
-        T = _T1
-        p = _P1 * math.exp(-_G0 / _R_AIR * (H - _H1) / _T1)
-    return p / (_R_AIR * T), math.sqrt(_GAMMA * _R_AIR * T)
-
-
-@dataclass(frozen=True)
-class Envelope:
-    """Flight-envelope limits (SI, radians) and where they came from."""
-
-    mach_min: float
-    mach_max: float
-    altitude_min_m: float
-    altitude_max_m: float
-    alpha_min_rad: float
-    alpha_max_rad: float
-    bank_max_rad: float
-    source: str
-
-
-_LIMIT_FIELDS = ("mach_min", "mach_max", "altitude_min_m", "altitude_max_m", "alpha_min_rad",
-                 "alpha_max_rad", "bank_max_rad")
+    """ISA density (kg/m^3) and speed of sound (m/s) at geometric altitude ``h_m``
+    (:func:`src_common.atmosphere.isa`, USSA-1976)."""
+    _, _, rho, a = isa(float(h_m))
+    return rho, a
 
 
 def load_flight_envelope() -> Envelope:
-    """The vehicle's envelope from ``config/vehicle.yaml``.
-
-    The top-level ``envelope:`` section (``flightsw.navgate.load_envelope``),
-    or while there is none the pre-arm checks' ``prearm.envelope``: one
-    envelope for the vehicle.
+    """The vehicle's one envelope: ``envelope:`` of ``config/vehicle.yaml``
+    (:func:`flightsw.navgate.load_envelope`; the nav gate and the pre-arm
+    checks read the same section).
 
     Raises
     ------
     ConfigError
         The section is missing or malformed (names the file and key).
     """
-    limits: Any = None
-    try:
-        from flightsw.navgate import load_envelope  # type: ignore[attr-defined]
-    except ImportError:
-        load_envelope = None
-    if load_envelope is not None:
-        try:
-            limits = load_envelope()
-            source = "config/vehicle.yaml envelope"
-        except ConfigError as exc:
-            if not (exc.key == "envelope" and exc.problem == "missing section"):
-                raise
-    if limits is None:  # the pre-arm checks' section, while it is the only one
-        from flightsw.prearm import load_prearm_config
-
-        limits = load_prearm_config().envelope
-        source = "config/vehicle.yaml prearm.envelope"
-    missing = [f for f in _LIMIT_FIELDS if not hasattr(limits, f)]
-    if missing:
-        raise ConfigError("config/vehicle.yaml", "envelope",
-                          f"the envelope loader gave no {', '.join(missing)}")
-    return Envelope(**{f: float(getattr(limits, f)) for f in _LIMIT_FIELDS}, source=source)
+    return load_envelope()
 
 
 class LiftTable:

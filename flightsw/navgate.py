@@ -134,8 +134,9 @@ def envelope_names(bits: int) -> list[str]:
 class Envelope:
     """Where the aero tables have data, and the bank limit (SI, radians).
 
-    The field names are those of ``flightsw.prearm.EnvelopeLimits`` and
-    ``flightsw.mission_check.Envelope``: one envelope for the vehicle.
+    The vehicle's one envelope: the nav gate, the pre-arm checks
+    (:mod:`flightsw.prearm`) and the mission check (:mod:`flightsw.mission_check`)
+    all read it.
     """
 
     mach_min: float

@@ -21,6 +21,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from flightsw.navgate import Envelope, parse_envelope
 from src_common.config import ConfigError, Section, config_dir, load_yaml
 from src_common.state import NAV_ALPHA, NAV_ALT, NAV_MACH, NAV_NAMES, NAV_QBAR, NAV_X, PHI
 
@@ -36,25 +37,12 @@ class Check(NamedTuple):
 
 
 @dataclass(frozen=True)
-class EnvelopeLimits:
-    """Where the aero tables have data, and the bank limit (SI, radians)."""
-
-    mach_min: float
-    mach_max: float
-    altitude_min_m: float
-    altitude_max_m: float
-    alpha_min_rad: float
-    alpha_max_rad: float
-    bank_max_rad: float
-
-
-@dataclass(frozen=True)
 class PrearmConfig:
     source: str
     required: tuple[str, ...]
     nav_max_age_s: float
     schedule_max_cl_real: float  # 1/s: stable means every blended design point is below it
-    envelope: EnvelopeLimits
+    envelope: Envelope
 
 
 # ------------------------------------------------------------------------ checks
@@ -159,7 +147,7 @@ def check_mission_valid(mission: Any, error: str = "") -> Check:
 
 
 def check_in_envelope(mach: float, alt_m: float, alpha_rad: float, bank_rad: float,
-                      limits: EnvelopeLimits) -> Check:
+                      limits: Envelope) -> Check:
     """Mach, altitude and alpha inside the aero tables, bank inside its limit."""
     name = "in_envelope"
     lim = limits
@@ -277,22 +265,10 @@ def _ordered(sec: Section, lo: str, hi: str, scale: float = 1.0,
     return a, b
 
 
-def parse_envelope(sec: Section) -> EnvelopeLimits:
-    _no_unknown(sec, ("mach_min", "mach_max", "altitude_min_m", "altitude_max_m",
-                      "alpha_min_deg", "alpha_max_deg", "bank_max_deg"))
-    m0, m1 = _ordered(sec, "mach_min", "mach_max", positive=True)
-    h0, h1 = _ordered(sec, "altitude_min_m", "altitude_max_m", min=-500.0)
-    a0, a1 = _ordered(sec, "alpha_min_deg", "alpha_max_deg", DEG, min=-90.0, max=90.0)
-    return EnvelopeLimits(mach_min=m0, mach_max=m1, altitude_min_m=h0, altitude_max_m=h1,
-                          alpha_min_rad=a0, alpha_max_rad=a1,
-                          bank_max_rad=sec.float("bank_max_deg", positive=True, max=90.0) * DEG)
-
-
 def parse_prearm_config(data: dict[str, Any], path: str | Path = "<dict>") -> PrearmConfig:
     """Validate the ``prearm:`` section of a vehicle config mapping."""
     sec = Section(data, path).section("prearm")
-    _no_unknown(sec, ("required", "nav_max_age_s", "schedule_max_closed_loop_real_per_s",
-                      "envelope"))
+    _no_unknown(sec, ("required", "nav_max_age_s", "schedule_max_closed_loop_real_per_s"))
     req = sec.data.get("required")
     if not isinstance(req, list) or not all(isinstance(n, str) for n in req):
         raise ConfigError(path, sec._key("required"), f"expected a list of check names from "
@@ -301,12 +277,9 @@ def parse_prearm_config(data: dict[str, Any], path: str | Path = "<dict>") -> Pr
         if n not in CHECK_NAMES:
             raise ConfigError(path, sec._key(f"required[{i}]"),
                               f"unknown check {n!r}; expected one of {CHECK_NAMES}")
-    # One envelope for the vehicle: the top-level `envelope:` section when the
-    # file has one and `prearm:` has none, else `prearm.envelope`.
-    if not sec.has("envelope") and "envelope" in data:
-        env = parse_envelope(Section(data, path).section("envelope"))
-    else:
-        env = parse_envelope(sec.section("envelope"))
+    # one envelope for the vehicle: the top-level `envelope:` section (the nav
+    # gate's and the mission check's too)
+    env = parse_envelope(data, path)
     return PrearmConfig(
         source=str(path), required=tuple(dict.fromkeys(req)),
         nav_max_age_s=sec.float("nav_max_age_s", positive=True),

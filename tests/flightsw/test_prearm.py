@@ -12,9 +12,9 @@ import yaml
 from flightsw.commander import Commander, Mode, load_commander_config
 from flightsw.control.schedule import GainSchedule
 from flightsw.guidance import load_mission
+from flightsw.navgate import Envelope
 from flightsw.prearm import (
     CHECK_NAMES,
-    EnvelopeLimits,
     check_in_envelope,
     check_mission_valid,
     check_nav_valid,
@@ -30,9 +30,9 @@ from src_common.state import N_NAV, NAV_ALPHA, NAV_ALT, NAV_MACH, NAV_X, PHI
 D = math.pi / 180.0
 ALTS = [4000.0, 5000.0, 6000.0]
 MACHS = [0.40, 0.45, 0.50]
-LIMITS = EnvelopeLimits(mach_min=0.08, mach_max=0.7, altitude_min_m=10.0,
-                        altitude_max_m=12000.0, alpha_min_rad=-2 * D, alpha_max_rad=20 * D,
-                        bank_max_rad=60 * D)
+LIMITS = Envelope(mach_min=0.08, mach_max=0.7, altitude_min_m=10.0,
+                  altitude_max_m=12000.0, alpha_min_rad=-2 * D, alpha_max_rad=20 * D,
+                  bank_max_rad=60 * D, source="test")
 
 
 def schedule(cl: np.ndarray | None = None, alts=ALTS, machs=MACHS) -> GainSchedule:
@@ -255,10 +255,7 @@ def _write(tmp_path, mutate) -> str:
     (lambda s: s.pop("schedule_max_closed_loop_real_per_s"),
      "prearm.schedule_max_closed_loop_real_per_s"),
     (lambda s: s.update(extra=1), "prearm.extra"),
-    (lambda s: s["envelope"].update(mach_max=0.05), "prearm.envelope.mach_max"),
-    (lambda s: s["envelope"].update(alpha_max_deg=-5), "prearm.envelope.alpha_max_deg"),
-    (lambda s: s["envelope"].update(bank_max_deg=0), "prearm.envelope.bank_max_deg"),
-    (lambda s: s["envelope"].pop("altitude_min_m"), "prearm.envelope.altitude_min_m"),
+    (lambda s: s.update(envelope={}), "prearm.envelope"),  # the envelope is top-level
 ])
 def test_config_errors_name_file_and_key(tmp_path, mutate, key):
     p = _write(tmp_path, mutate)
@@ -267,10 +264,9 @@ def test_config_errors_name_file_and_key(tmp_path, mutate, key):
     assert exc.value.key == key and p in str(exc.value)
 
 
-def test_top_level_envelope_is_used_when_prearm_has_none(tmp_path):
+def test_the_envelope_is_the_vehicle_s_one_top_level_section(tmp_path):
     data = yaml.safe_load((config_dir() / "vehicle.yaml").read_text())
-    env = data["prearm"].pop("envelope")
-    data["envelope"] = dict(env, bank_max_deg=30.0)
+    data["envelope"]["bank_max_deg"] = 30.0
     cfg = parse_prearm_config(data, "v.yaml")
     assert cfg.envelope.bank_max_rad == pytest.approx(30 * D)
     data["envelope"]["mach_max"] = 0.01
@@ -280,4 +276,4 @@ def test_top_level_envelope_is_used_when_prearm_has_none(tmp_path):
     del data["envelope"]
     with pytest.raises(ConfigError) as exc:
         parse_prearm_config(data, "v.yaml")
-    assert exc.value.key == "prearm.envelope"
+    assert exc.value.key == "envelope"
