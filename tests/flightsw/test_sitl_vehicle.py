@@ -107,3 +107,23 @@ def test_sigkill_during_a_realtime_flight_loses_at_most_one_second(tmp_path):
     # at most one second missing (and not more logged than flown)
     assert flown - 1.0 <= logged <= flown + 0.05
     assert np.array_equal(r["tick"], np.arange(r["tick"][0], r["tick"][0] + r.size))
+
+
+def test_the_readme_main_job_figures(tmp_path):
+    """``python -m flightsw sitl``: the default mission, lockstep, calm air.
+
+    The README quotes max altitude error 0.086 m, max path error 0.50 m, 0
+    slips and 0 limit violations; the mission's end enters hold.
+    """
+    from flightsw.sitl import main
+
+    out = tmp_path / "main"
+    assert main(["--out", str(out), "--no-plots"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["max_alt_error_m"] < 0.09
+    assert s["max_path_error_m"] < 0.51
+    assert s["limit_violations"] == 0 and s["executive"]["slips"] == 0
+    assert s["final_mode"] == "hold" and s["failsafe_during_flight"] is False
+    assert s["vehicle"]["commander"]["transitions"][-1].endswith("mission -> hold "
+                                                                 "(mission finished)")
+    assert read_log(out).records.size == s["executive"]["ticks"]
