@@ -25,7 +25,7 @@ commander:
   # Failsafe source -> action (none < hold < terminate). `none` flies on.
   failsafe_actions:
     link_lost: hold           # ground link lost (issue 11)
-    task_fault: hold          # a control-chain task isolated by the executive
+    task_fault: hold          # the control chain down (a chain task isolated by the executive)
   history: 64                 # transitions kept for the log and telemetry
 
 # ------------------------------------------------------------------------ prearm

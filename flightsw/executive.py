@@ -371,6 +371,7 @@ class Executive:
         self.chain_hist = _LogHist(cfg.exec_min_s, cfg.exec_max_s, cfg.exec_bins)
         self.events: deque[dict[str, Any]] = deque(maxlen=cfg.max_events)
         self.event_count = 0  # events since start (the deque keeps the last max_events)
+        self.overruns = 0  # task runs over their budget since start, all tasks
         self._health_div = int(round(cfg.base_rate_hz / cfg.health_rate_hz))
         self._health_state: dict[str, str] = {}
         self._seen_health: set[str] = set()
@@ -601,6 +602,7 @@ class Executive:
         task.last_ok_tick = tick
         if dt > task.spec.budget_s:
             task.overruns += 1
+            self.overruns += 1
             task.consecutive_overruns += 1
             lim = task.spec.overrun_limit
             if lim and task.consecutive_overruns >= lim:

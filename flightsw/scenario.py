@@ -182,7 +182,8 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
     app.bind(exe)
     res = app.engage()  # through the commander: mission mode from the first tick
     if not res.accepted:
-        raise RuntimeError(f"scenario {scn.name}: arming refused: {res.reason}")
+        raise ConfigError(scn.source, "mission", f"arming refused at the scenario's start: "
+                          f"{res.reason}")
     T = scn.duration_s if duration_s is None else duration_s
     n = int(round(T / scn.dt))
     # The record of tick k holds the nav the chain used (before the step its

@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from flightsw.commander import Commander, FailsafeAction, Mode, load_commander_config
-from flightsw.health import CHAIN_FAULT, TASK_FAULT, HealthMonitor, UnmetCounter, collect_inputs
+from flightsw.health import CHAIN_FAULT, HealthMonitor, UnmetCounter, collect_inputs
 from flightsw.navgate import NavGate, NavPhase
 from flightsw.prearm import load_prearm_config, run_prearm
 from flightsw.record import RecordRing, new_record
@@ -386,6 +386,7 @@ class FlightApp:
         exe = self._exe
         if exe is not None:
             r["slips"] = exe.slips
+            r["overruns"] = exe.overruns
             r["events"] = exe.event_count
         self._tick += 1
         self.ring.publish(r)
@@ -402,11 +403,16 @@ class FlightApp:
         mon = self.health
         self.health_word = mon.update(t, collect_inputs(self._exe, self.gate, self.hal,
                                                         self.unmet_count))
+        # a fault of the control chain is the commander's task_fault source; a
+        # low-rate task restarting (telemetry, the log) is reported, not acted on
         for ev in mon.last_events:
-            if ev.set and ev.flag in (TASK_FAULT, CHAIN_FAULT):
+            if ev.set and ev.flag == CHAIN_FAULT:
                 self.commander.failsafe_source(t, "task_fault", f"{ev.name}: {ev.detail}")
 
     def bind(self, exe) -> None:
+        if abs(exe.period - self.dt) > 1e-12:
+            raise ValueError(f"the executive runs at {1 / exe.period:g} Hz; the gain schedule "
+                             f"and the chain were built for {1 / self.dt:g} Hz")
         self._exe = exe
         exe.bind("nav_input", self.nav_input, reset=self.on_reset)
         exe.bind("commander", self.commander_task)

@@ -216,6 +216,7 @@ class SimServer:
             self.sim.reset(seed=seed if flags & wire.RESET_SEED_GIVEN else None)
             self.session = _new_session()
             self.faulted = False  # only a reset revives a faulted simulation
+            self._frozen = None  # a new session's nav freezes afresh (fault injection)
             self._hold_sim_actuators()
             self.log(f"sim serve: reset, session {self.session:08x}")
             self._welcome(addr)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from flightsw.flightlog.writer import FlightLogWriter
@@ -34,6 +36,10 @@ class FlightLogTask:
             raise ValueError("FlightLogTask: the writer's dtype is not the ring's")
         self.ring = ring
         self.writer = writer
+        # run() on the executive's worker and close() on the main thread after
+        # the executive has given up waiting for that worker must not share the
+        # writer's buffer at once
+        self._lock = threading.Lock()
         self.buf = np.zeros(int(batch or ring.capacity), dtype=ring.dtype)
         # enough passes to empty a full ring, plus one for what arrives meanwhile
         self._max_passes = -(-ring.capacity // self.buf.shape[0]) + 1
@@ -44,6 +50,10 @@ class FlightLogTask:
 
     def run(self, t: float) -> None:
         """Move every new record into the log; ``t`` is the HAL time (the flush clock)."""
+        with self._lock:
+            self._run(t)
+
+    def _run(self, t: float) -> None:
         ring, buf, writer = self.ring, self.buf, self.writer
         for _ in range(self._max_passes):
             n, self.seq, lost = ring.read_since(self.seq, buf)
@@ -57,7 +67,8 @@ class FlightLogTask:
 
     def close(self, t: float) -> None:
         """Drain what is left, flush and close the log (after the chain has stopped)."""
-        try:
-            self.run(t)
-        finally:
-            self.writer.close()
+        with self._lock:
+            try:
+                self._run(t)
+            finally:
+                self.writer.close()

@@ -90,10 +90,12 @@ class InprocHal(Hal):
         """
         if not self._force:
             raise TypeError("write_forces needs a force-input simulator")
+        if tau.shape != (6,):
+            raise ValueError(f"write_forces: six forces and moments, got shape {tau.shape}")
         if self.in_failsafe:
             self._u_sim[:] = 0.0
             return
-        if tau.shape != (6,) or not math.isfinite(float(tau.sum())):
+        if not math.isfinite(float(tau.sum())):
             self.failsafe("non-finite command")
             self._u_sim[:] = 0.0
             return

@@ -140,3 +140,23 @@ def test_records_are_consistent_for_a_reader_thread_during_flight():
     for tick, t, tn in seen:
         assert t == pytest.approx(tick * 0.01, abs=1e-9)
         assert tn == pytest.approx(t, abs=1e-6)
+
+
+def test_a_low_rate_task_fault_is_reported_not_a_failsafe():
+    app, exe, hal, sim = _vehicle(mission_s=30.0)
+    assert app.engage().accepted
+    calls = {"n": 0}
+    real = app.telemetry
+
+    def flaky(t):
+        calls["n"] += 1
+        if calls["n"] == 20:  # once, about 1 s into the flight (20 Hz)
+            raise OSError("telemetry link write failed")
+        real(t)
+
+    exe.bind("telemetry", flaky)
+    exe.run(duration_s=6.0)
+    # the executive restarted the task; the health word said so; the mission flew on
+    assert exe.tasks["telemetry"].errors == 1 and exe.tasks["telemetry"].restarts == 1
+    assert any(e.name == "task_fault" and e.set for e in app.health.events)
+    assert app.mode == Mode.MISSION and app.commander.state.failsafe == 0
