@@ -95,14 +95,6 @@ def new_record(dtype: np.dtype = RECORD_DTYPE) -> np.ndarray:
     return np.zeros((), dtype=dtype)
 
 
-def field_views(rec: np.ndarray) -> dict[str, np.ndarray]:
-    """Views of every field of a 0-d record, made once so a tick fills it by
-    ``views["nav"][:] = nav`` / ``views["t"][()] = t`` without field lookups."""
-    if rec.ndim != 0:
-        raise ValueError("field_views: expected a 0-d record (new_record())")
-    return {name: rec[name] for name in rec.dtype.names}
-
-
 class RecordRing:
     """Single-writer, many-reader ring of per-tick records (a seqlock per slot).
 

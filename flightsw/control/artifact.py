@@ -82,7 +82,8 @@ def default_config_root() -> Path | None:
 
 
 def _resolve_config(name_or_path: str | Path, kind: str, config_root: Path | None) -> Path:
-    # the rule of sim.config.resolve_config, without importing sim
+    # the rule of src_common.config.resolve_config, under any config root (a
+    # copied tree in the tests, an onboard config folder)
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") and p.is_file():
         return p

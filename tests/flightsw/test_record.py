@@ -15,7 +15,6 @@ from flightsw.record import (
     NAV_NAMES,
     RECORD_DTYPE,
     RecordRing,
-    field_views,
     new_record,
 )
 from sim import state as S
@@ -113,19 +112,6 @@ def test_publish_copies_and_read_since_counts_overwrites():
     assert ring.latest(last) == 6 and consistent(last, 6)
     with pytest.raises(ValueError):
         ring.read_since(7, out)
-
-
-def test_field_views_write_into_the_published_record():
-    rec = new_record()
-    v = field_views(rec)
-    v["t"][()] = 12.5
-    v["nav"][S.NAV_ALT] = 5000.0
-    v["mode"][()] = 3
-    ring = RecordRing(2)
-    ring.publish(rec)
-    out = new_record()
-    ring.latest(out)
-    assert out["t"] == 12.5 and out["nav"][S.NAV_ALT] == 5000.0 and out["mode"] == 3
 
 
 def test_publish_accepts_a_structured_scalar():

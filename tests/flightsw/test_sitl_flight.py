@@ -17,6 +17,7 @@ from flightsw.hal.inproc import InprocHal
 from flightsw.sitl import main
 from flightsw.vehicle import FlightApp
 from src_common.config import Section, load_yaml, resolve_config
+from src_common.state import ELEVON_L, NAV_ACT, NAV_X, XN
 
 pytestmark = pytest.mark.slow
 
@@ -71,5 +72,6 @@ def test_sitl_flight_repeats_bit_for_bit_and_matches_in_process(tmp_path):
         assert np.array_equal(a[k], c[k]), k
     # and it is a flight, not a resting state (how well it flies in turbulence is
     # the scenarios' business, not this test's)
-    assert a["nav"][-1, 1] - a["nav"][0, 1] > 1000.0
-    assert np.ptp(a["nav"][:, 21]) > 0.0
+    xn = NAV_X.start + XN
+    assert a["nav"][-1, xn] - a["nav"][0, xn] > 1000.0
+    assert np.ptp(a["nav"][:, NAV_ACT.start + ELEVON_L]) > 0.0
