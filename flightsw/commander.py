@@ -41,7 +41,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from src_common.config import ConfigError, Section, config_dir, load_yaml
+from src_common.config import Section, config_dir, load_yaml
 from src_common.state import ACT_NAMES, N_ACT, NAV_ALT, NAV_VT
 
 if TYPE_CHECKING:
@@ -192,11 +192,6 @@ class CommanderConfig:
 _TERMINATION_KEYS = tuple(f"{n}_deg" for n in ACT_NAMES[:-1]) + ("throttle",)
 
 
-def _no_unknown(sec: Section, allowed: tuple[str, ...]) -> None:
-    for k in sec.data:
-        if k not in allowed:
-            raise ConfigError(sec.path, sec._key(str(k)), f"unknown key; expected one of {allowed}")
-
 
 def default_vehicle_config() -> Path:
     """``config/vehicle.yaml``."""
@@ -206,24 +201,24 @@ def default_vehicle_config() -> Path:
 def parse_commander_config(data: dict[str, Any], path: str | Path = "<dict>") -> CommanderConfig:
     """Validate the ``commander:`` section of a vehicle config mapping."""
     sec = Section(data, path).section("commander")
-    _no_unknown(sec, ("on_arm", "in_air", "termination", "failsafe_actions", "history"))
+    sec.only(("on_arm", "in_air", "termination", "failsafe_actions", "history"))
     on_arm = sec.str("on_arm", choices=("mission", "hold"))
     ia = sec.section("in_air")
-    _no_unknown(ia, ("min_airspeed_m_s", "min_height_m", "ground_altitude_m"))
+    ia.only(("min_airspeed_m_s", "min_height_m", "ground_altitude_m"))
     in_air = InAirConfig(
         min_airspeed_m_s=ia.float("min_airspeed_m_s", positive=True),
         min_height_m=ia.float("min_height_m", positive=True),
         ground_altitude_m=ia.float("ground_altitude_m", min=-500.0, max=9000.0),
     )
     term = sec.section("termination")
-    _no_unknown(term, _TERMINATION_KEYS)
+    term.only(_TERMINATION_KEYS)
     out = np.empty(N_ACT)
     for i, key in enumerate(_TERMINATION_KEYS[:-1]):
         out[i] = term.float(key, min=-90.0, max=90.0) * DEG
     out[N_ACT - 1] = term.float("throttle", min=0.0, max=1.0)
     out.flags.writeable = False
     fa = sec.section("failsafe_actions")
-    _no_unknown(fa, FAILSAFE_SOURCES)
+    fa.only(FAILSAFE_SOURCES)
     actions = {s: FailsafeAction(ACTION_NAMES.index(fa.str(s, choices=ACTION_NAMES)))
                for s in FAILSAFE_SOURCES}
     return CommanderConfig(

@@ -165,29 +165,16 @@ def _vehicle_path(path: str | Path | None) -> Path:
     return config_dir() / "vehicle.yaml" if path is None else Path(path)
 
 
-def _no_unknown(sec: Section, allowed: tuple[str, ...]) -> None:
-    for k in sec.data:
-        if k not in allowed:
-            raise ConfigError(sec.path, sec._key(str(k)), f"unknown key; expected one of {allowed}")
-
-
-def _ordered(sec: Section, lo: str, hi: str, scale: float = 1.0,
-             **kw: Any) -> tuple[float, float]:
-    a = sec.float(lo, **kw) * scale
-    b = sec.float(hi, **kw) * scale
-    if b <= a:
-        raise ConfigError(sec.path, sec._key(hi), f"must be > {lo}")
-    return a, b
 
 
 def parse_envelope(data: dict[str, Any], path: str | Path = "<dict>") -> Envelope:
     """Validate the top-level ``envelope:`` section of a vehicle config mapping."""
     sec = Section(data, path).section("envelope")
-    _no_unknown(sec, ("mach_min", "mach_max", "altitude_min_m", "altitude_max_m",
+    sec.only(("mach_min", "mach_max", "altitude_min_m", "altitude_max_m",
                       "alpha_min_deg", "alpha_max_deg", "bank_max_deg"))
-    m0, m1 = _ordered(sec, "mach_min", "mach_max", positive=True)
-    h0, h1 = _ordered(sec, "altitude_min_m", "altitude_max_m", min=-500.0)
-    a0, a1 = _ordered(sec, "alpha_min_deg", "alpha_max_deg", DEG, min=-90.0, max=90.0)
+    m0, m1 = sec.ordered("mach_min", "mach_max", positive=True)
+    h0, h1 = sec.ordered("altitude_min_m", "altitude_max_m", min=-500.0)
+    a0, a1 = sec.ordered("alpha_min_deg", "alpha_max_deg", DEG, min=-90.0, max=90.0)
     bank = sec.float("bank_max_deg", positive=True, max=90.0) * DEG
     return Envelope(mach_min=m0, mach_max=m1, altitude_min_m=h0, altitude_max_m=h1,
                     alpha_min_rad=a0, alpha_max_rad=a1, bank_max_rad=bank, source=str(path))
@@ -196,7 +183,7 @@ def parse_envelope(data: dict[str, Any], path: str | Path = "<dict>") -> Envelop
 def parse_navgate_config(data: dict[str, Any], path: str | Path = "<dict>") -> NavGateConfig:
     """Validate the ``navgate:`` section (and the ``envelope:`` it checks against)."""
     sec = Section(data, path).section("navgate")
-    _no_unknown(sec, ("stale_s", "coast_s", "timeout_s", "action", "recover_samples",
+    sec.only(("stale_s", "coast_s", "timeout_s", "action", "recover_samples",
                       "clamp_bits"))
     stale = sec.float("stale_s", positive=True)
     coast = sec.float("coast_s", positive=True)

@@ -250,25 +250,12 @@ def run_prearm(cfg: PrearmConfig, *, nav: np.ndarray, nav_valid: bool, nav_age_s
 # ------------------------------------------------------------------------ config
 
 
-def _no_unknown(sec: Section, allowed: tuple[str, ...]) -> None:
-    for k in sec.data:
-        if k not in allowed:
-            raise ConfigError(sec.path, sec._key(str(k)), f"unknown key; expected one of {allowed}")
-
-
-def _ordered(sec: Section, lo: str, hi: str, scale: float = 1.0,
-             **kw: Any) -> tuple[float, float]:
-    a = sec.float(lo, **kw) * scale
-    b = sec.float(hi, **kw) * scale
-    if b <= a:
-        raise ConfigError(sec.path, sec._key(hi), f"must be > {lo}")
-    return a, b
 
 
 def parse_prearm_config(data: dict[str, Any], path: str | Path = "<dict>") -> PrearmConfig:
     """Validate the ``prearm:`` section of a vehicle config mapping."""
     sec = Section(data, path).section("prearm")
-    _no_unknown(sec, ("required", "nav_max_age_s", "schedule_max_closed_loop_real_per_s"))
+    sec.only(("required", "nav_max_age_s", "schedule_max_closed_loop_real_per_s"))
     req = sec.data.get("required")
     if not isinstance(req, list) or not all(isinstance(n, str) for n in req):
         raise ConfigError(path, sec._key("required"), f"expected a list of check names from "

@@ -83,6 +83,21 @@ class Section:
     def _key(self, key: str) -> str:
         return f"{self.prefix}.{key}" if self.prefix else key
 
+    def only(self, allowed: tuple[str, ...]) -> None:
+        """Refuse any key not in ``allowed`` (a typo must not pass silently)."""
+        for k in self.data:
+            if k not in allowed:
+                raise ConfigError(self.path, self._key(str(k)),
+                                  f"unknown key; expected one of {allowed}")
+
+    def ordered(self, lo: str, hi: str, scale: float = 1.0, **kw: Any) -> tuple[float, float]:
+        """Two floats ``lo < hi`` (each as :meth:`float` reads it, times ``scale``)."""
+        a = self.float(lo, **kw) * scale
+        b = self.float(hi, **kw) * scale
+        if b <= a:
+            raise ConfigError(self.path, self._key(hi), f"must be > {lo}")
+        return a, b
+
     def has(self, key: str) -> bool:
         return key in self.data
 
