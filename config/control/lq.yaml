@@ -13,10 +13,6 @@ trim_feedforward:
   thesis-force: false
   thesis-pinv: true
   lq-alloc: true
-# Bumpless engagement in turbulence (designs with a disturbance model): the
-# gust measured at the first tick is removed from the velocity error and the
-# gust state and faded in with this time constant (flightsw/control/controller.py).
-engage_fade_s: 1.0
 # Online re-design (flightsw/control/resolve.py; `python -m flightsw scenario
 # --resolve`): re-trim, re-linearise and re-solve when the flight condition has
 # moved this far from the last design point (the thesis re-solved every 0.4 s,

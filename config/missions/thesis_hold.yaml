@@ -23,5 +23,16 @@ smoothing:
   vertical_jerk_max_m_s3: 0.5
   turn_accel_max_deg_s2: 0.2
   turn_jerk_max_deg_s3: 0.1
+# Engagement capture (flightsw/guidance.py, docs/turbulence.md 5): the
+# reference starts where the aircraft is and blends onto the path. The motion
+# of the air the aircraft is carried with at engagement is stopped within the
+# air_vertical limits (0.5 g: a 2-sigma gust of 5 m/s in 4.4 s, the reference
+# 4-5 m off the path), every horizontal offset within the horizontal ones;
+# the aircraft's own flight path and position within the smoothing limits.
+capture:
+  air_vertical_accel_max_m_s2: 5.0
+  air_vertical_jerk_max_m_s3: 10.0
+  horizontal_accel_max_m_s2: 1.0
+  horizontal_jerk_max_m_s3: 0.5
 legs:
   - {type: hold, duration_s: 600.0}   # 6.1.1 / 6.2.1: altitude hold at 5000 m

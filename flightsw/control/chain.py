@@ -2,10 +2,22 @@
 
 Built once from an airframe, a gain schedule and a mission, and used both by
 the in-process scenarios (:mod:`flightsw.scenario`) and by the executive's
-tasks (:mod:`flightsw.sitl`), so the two fly exactly the same code. Per tick:
-:meth:`guide` (reference at mission time), :meth:`compute` (LQ demand from the
-nav vector) and :meth:`allocate` (commands inside the limits). Nothing is
-allocated per tick.
+tasks (:mod:`flightsw.vehicle`), so the two fly exactly the same code. Per
+tick: :meth:`guide` (reference at guidance time), :meth:`compute` (LQ demand
+from the nav vector) and :meth:`allocate` (commands inside the limits).
+Nothing is allocated per tick.
+
+Engagement and mode changes are bumpless (:mod:`flightsw.guidance`): the first
+:meth:`compute` after :meth:`reset` captures the aircraft's state onto the
+path (the reference starts where the aircraft is and how it moves, with the
+air mass it is carried by, and blends onto the mission); :meth:`start_mission`
+and :meth:`enter_hold` between ticks switch the path, captured from the
+aircraft's state before the controller has flown (engagement from standby)
+and from the current reference once it has, so the controller's error state
+carries on through a mode change. Guidance time is one clock for
+:meth:`guide`, :meth:`start_mission`, :meth:`enter_hold` and
+:meth:`mission_done` (the mission flies from the time :meth:`start_mission`
+gives it; 0 until then).
 """
 
 from __future__ import annotations
@@ -16,22 +28,14 @@ import numpy as np
 
 from flightsw.control.controller import BASE_INPUTS, FLAP_INPUTS, FlightController
 from flightsw.control.schedule import GainSchedule
-from sim.config import ConfigError
-from sim.engine import engine_params, max_thrust
-from sim.state import NAV_ALPHA, NAV_ALT, NAV_BETA, NAV_MACH, NAV_T, NAV_VT, NAV_X
-
-
-def engage_fade_s() -> float:
-    """Fade-in time of the gust present at engagement (``config/control/lq.yaml``)."""
-    from sim.config import Section, load_yaml, resolve_config
-
-    p = resolve_config("lq", "control")
-    return Section(load_yaml(p), p).float("engage_fade_s", 0.0, min=0.0)
+from src_common.config import ConfigError
+from src_common.engine import engine_params, max_thrust
+from src_common.state import NAV_ALPHA, NAV_ALT, NAV_BETA, NAV_MACH, NAV_T, NAV_VT, NAV_X
 
 
 def trim_feedforward_for(arch: str) -> bool:
     """Per-architecture trim feed-forward from ``config/control/lq.yaml``."""
-    from sim.config import Section, load_yaml, resolve_config
+    from src_common.config import Section, load_yaml, resolve_config
 
     p = resolve_config("lq", "control")
     sec = Section(load_yaml(p), p).section("trim_feedforward", required=False)
@@ -56,7 +60,7 @@ class ControlChain:
             load_allocation_config,
         )
         from flightsw.guidance import Guidance
-        from sim.atmosphere import isa
+        from src_common.atmosphere import isa
 
         self.airframe = airframe
         self.sched = sched
@@ -103,11 +107,14 @@ class ControlChain:
         self.ctrl = FlightController(
             sched, airframe.mass_kg, eng.time_constant_s, tmax, allocator=alloc,
             actuator_model=(act.natural_frequency_rad_s, act.damping)
-            if "d_rud" in sched.states else None, trim_feedforward=trim_feedforward,
-            engage_fade_s=engage_fade_s())
+            if "d_rud" in sched.states else None, trim_feedforward=trim_feedforward)
+        # the controller reads the air-mass velocity of guidance's capture in place
+        self.ctrl.gust_ref = self.guidance.gust_ref
         self.resolver = None
         self.x_ref = self.guidance.x_ref
         self.gamma = 0.0
+        self._t = 0.0  # guidance time of the last guide()
+        self._engaged = False  # compute() has run since reset(): the controller flies
 
     @property
     def output(self) -> np.ndarray:
@@ -115,12 +122,39 @@ class ControlChain:
         return self.ctrl.out if self.arch == "thesis-force" else self.ctrl.u_cmd
 
     def reset(self, u_now: np.ndarray) -> None:
+        """Start from the actuator state ``u_now`` (5); the next compute() engages."""
         self.ctrl.reset(u_now)
+        self._engaged = False
+
+    def start_mission(self, t: float, nav: np.ndarray) -> None:
+        """Fly the loaded mission from guidance time ``t``, anchored where the aircraft is.
+
+        Between ticks. Before the controller has flown (after :meth:`reset`)
+        the reference is captured from ``nav``; once it flies, from the
+        current reference (:meth:`flightsw.guidance.Guidance.start_mission`).
+        """
+        self.guidance.start_mission(t, None if self._engaged else nav)
+        self._engaged = True
+        self.guide(t)
+
+    def enter_hold(self, t: float, nav: np.ndarray) -> None:
+        """Hold altitude, airspeed and track of entry from guidance time ``t``.
+
+        Between ticks; captured as in :meth:`start_mission`
+        (:meth:`flightsw.guidance.Guidance.enter_hold`).
+        """
+        self.guidance.enter_hold(t, None if self._engaged else nav)
+        self._engaged = True
+        self.guide(t)
+
+    def mission_done(self, t: float) -> bool:
+        """The mission's last leg is over at guidance time ``t`` (False while holding)."""
+        return self.guidance.mission_done(t)
 
     def enable_resolver(self, lockstep: bool = True):
         """Turn on the online re-design (thresholds from ``config/control/lq.yaml``)."""
         from flightsw.control.resolve import OnlineResolver
-        from sim.config import Section, load_yaml, resolve_config
+        from src_common.config import Section, load_yaml, resolve_config
 
         p = resolve_config("lq", "control")
         sec = Section(load_yaml(p), p).section("online_resolve", required=False)
@@ -137,13 +171,19 @@ class ControlChain:
         if self.resolver is not None:
             self.resolver.close()
 
-    def guide(self, t_mission: float) -> None:
+    def guide(self, t: float) -> None:
         from flightsw.guidance import FF_GAMMA
 
-        _, ff = self.guidance.reference(t_mission)
+        self._t = t
+        _, ff = self.guidance.reference(t)
         self.gamma = ff[FF_GAMMA]
 
     def compute(self, nav: np.ndarray) -> None:
+        if not self._engaged:
+            # first tick after reset: the reference starts at the aircraft
+            self._engaged = True
+            if self.guidance.engage(self._t, nav):
+                self.guide(self._t)
         r = self.resolver
         if r is not None:
             if not r.started:

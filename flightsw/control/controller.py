@@ -49,13 +49,14 @@ One class serves the three architectures of issue 4:
 With a disturbance model in the design (``gust_*`` states, weight sets with
 ``disturbance: dryden``) the measured gust is fed forward through its gain
 columns: the body-axis air-mass velocity is what the inertial velocity and the
-air data (airspeed, alpha, beta) disagree on. Engaged inside a gust (the
-simulator starts in equilibrium with the local air, so the inertial velocity
-carries the gust), the gust measured at the first tick is taken out of both
-the velocity error and the gust state and faded in over ``engage_fade_s``
-(bumpless engagement): otherwise the first tick sees a velocity error of the
-whole gust (up to 2 sigma, 5 m/s, against a 1 m/s Bryson maximum) and the
-pitch-down that follows saturates the elevons within a second.
+air data (airspeed, alpha, beta) disagree on. The gust state is the gust
+relative to the air mass the reference moves with, ``gust - gust_ref``:
+engaged inside a gust, guidance's capture (:mod:`flightsw.guidance`) starts
+the reference moving with the air the aircraft is carried by and hands that
+air-mass velocity over as ``gust_ref`` (the chain binds the array), so the
+error state and the gust state are both zero at engagement and consistent
+(the linear model sees the equilibrium the aircraft is in) while the
+reference blends onto its path. ``gust_ref`` is zero outside a capture.
 
 The error state is taken in the path frame of the reference: the position
 error is rotated by the reference heading into along-track and cross-track
@@ -124,7 +125,7 @@ class FlightController:
 
     def __init__(self, schedule: GainSchedule, mass_kg: float, engine_tau_s: float,
                  thrust_max_fn, integrator_limits=None, allocator=None, actuator_model=None,
-                 trim_feedforward: bool = True, engage_fade_s: float = 0.0):
+                 trim_feedforward: bool = True):
         self.s = schedule
         self.arch = schedule.arch
         self.mass = mass_kg
@@ -199,10 +200,9 @@ class FlightController:
         # command-rate design: K gives the command rate from [x; last command]
         self.has_cmd = "cmd_rudder" in schedule.states
         self._cmd_e = np.zeros(4)
-        # bumpless engagement inside a gust: the first tick's gust, faded in
-        self.engage_fade_s = float(engage_fade_s)
-        self._g0 = np.zeros(3)
-        self._engaged = False
+        # the air-mass velocity the reference moves with (body axes): guidance's
+        # capture array, bound by the chain; zero when not capturing
+        self.gust_ref = np.zeros(3)
 
     def set_design(self, d) -> None:
         """Use the gain of an online re-design (:mod:`flightsw.control.resolve`).
@@ -227,8 +227,6 @@ class FlightController:
         self.thr_est = float(u_now[4])
         self.act[:, 0] = u_now[0:3]
         self.act[:, 1] = 0.0
-        self._g0[:] = 0.0
-        self._engaged = False
 
     # ------------------------------------------------------------------ tick
     def step(self, x: np.ndarray, alt: float, mach: float, x_ref: np.ndarray,
@@ -294,18 +292,10 @@ class FlightController:
                 g[0] = x[3] - vt * cb * math.cos(alpha)
                 g[1] = x[4] - vt * math.sin(beta)
                 g[2] = x[5] - vt * cb * math.sin(alpha)
-            g0 = self._g0
-            if not self._engaged:
-                self._engaged = True
-                if self.engage_fade_s > 0:
-                    g0[:] = g
+            g0 = self.gust_ref
             e[k] = g[0] - g0[0]
             e[k + 1] = g[1] - g0[1]
             e[k + 2] = g[2] - g0[2]
-            # the inertial velocity carries the same air-mass velocity
-            e[3] -= g0[0]
-            e[4] -= g0[1]
-            e[5] -= g0[2]
             k += 3
         if self.has_cmd:
             # the command actually sent last tick (after the allocator's limits),
@@ -357,8 +347,6 @@ class FlightController:
                 al.set_operating_point(self._u4t)
                 self._take(al.allocate(self.du, self._u4, dt))
             result = self.u_cmd
-        if self.engage_fade_s > 0:
-            self._g0 *= math.exp(-dt / self.engage_fade_s)
         if self.act_model is not None:
             self._servo_step(dt)
         # engine-lag estimate from what was commanded (exact first-order step)

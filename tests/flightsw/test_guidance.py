@@ -16,6 +16,7 @@ from flightsw.guidance import (
     FF_ALT_RATE,
     FF_BANK,
     FF_GAMMA,
+    FF_LEG,
     FF_TRACK,
     FF_TURN_ACCEL,
     FF_TURN_RATE,
@@ -232,3 +233,250 @@ def test_good_mission_replaces():
     g = Guidance("thesis_turn")
     m = g.load("thesis_descent_2p7")
     assert g.mission is m and m.name == "thesis-descent-2p7"
+
+
+# ---- modes and bumpless switches (hold, mission start, engagement capture)
+
+G0 = 9.80665
+
+
+def nav_state(V: float, alpha: float, north: float = 0.0, east: float = 0.0,
+              alt: float = 5000.0, psi: float = 0.0, phi: float = 0.0, gamma: float = 0.0,
+              gust_body=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """A nav vector (src_common.state layout) of an aircraft flying ``V`` through the air
+    on flight path ``gamma``, wings at ``phi``, zero sideslip, inside an air mass moving
+    at ``gust_body`` (body axes): its inertial velocity is the air-relative one plus that."""
+    nav = np.zeros(26)
+    theta = gamma + alpha  # wings level (the banked test sets its own attitude)
+    gb = np.asarray(gust_body, float)
+    nav[1:13] = [north, east, -alt, V * math.cos(alpha) + gb[0], gb[1],
+                 V * math.sin(alpha) + gb[2], phi, theta, psi, 0.0, 0.0, 0.0]
+    nav[13], nav[14], nav[15] = alpha, 0.0, V  # alpha, beta, airspeed
+    return nav
+
+
+def ned_velocity(x: np.ndarray) -> np.ndarray:
+    return dcm_body_to_ned(x[6], x[7], x[8]) @ x[3:6]
+
+
+def test_capture_time_is_the_hand_computed_bound():
+    from flightsw.guidance import capture_time
+
+    # a velocity offset alone: max(3.9402 v / a, sqrt(36 v / j)); 5 m/s within 5 m/s^2,
+    # 10 m/s^3: the jerk binds, T = sqrt(18) s
+    assert capture_time(0.0, 5.0, 5.0, 10.0) == pytest.approx(math.sqrt(18.0), rel=1e-12)
+    assert capture_time(0.0, 5.0, 1.0, 10.0) == pytest.approx(3.9402339529697 * 5.0, rel=1e-9)
+    # a position offset alone: max(sqrt(5.7735 d / a), cbrt(60 d / j))
+    assert capture_time(100.0, 0.0, 1.0, 0.5) == pytest.approx(
+        max(math.sqrt(10 / math.sqrt(3) * 100.0), (60 * 100.0 / 0.5) ** (1 / 3)), rel=1e-9)
+    assert capture_time(0.0, 0.0, 1.0, 1.0) == 0.0
+
+
+def test_hold_from_level_flight_is_level_at_the_entry_state():
+    g = Guidance("default")
+    a = g.mission.alpha_rad
+    nav = nav_state(150.0, a, north=1000.0, east=-2000.0, alt=4321.0, psi=30 * DEG)
+    t0 = 37.5
+    g.enter_hold(t0, nav)
+    assert g.mode == "hold" and not g.mission_done(t0 + 1e4)
+    x, f = sample(g, t0)
+    np.testing.assert_allclose(x[:9], nav[1:10], atol=1e-9)  # starts at the aircraft
+    # ... and is straight and level there at 150 m/s on 30 deg
+    for dt in (0.0, 10.0, 300.0):
+        x, f = sample(g, t0 + dt)
+        assert f[FF_ALT] == pytest.approx(4321.0, abs=1e-9) and x[2] == pytest.approx(-4321.0)
+        assert f[FF_TRACK] == pytest.approx(30 * DEG, abs=1e-12)
+        assert f[8] == 150.0 and f[FF_BANK] == 0.0
+        np.testing.assert_allclose(x[:2], [1000.0 + 150.0 * dt * math.cos(30 * DEG),
+                                           -2000.0 + 150.0 * dt * math.sin(30 * DEG)],
+                                   atol=1e-6)
+        np.testing.assert_allclose(ned_velocity(x), [150.0 * math.cos(30 * DEG),
+                                                     150.0 * math.sin(30 * DEG), 0.0],
+                                   atol=1e-9)
+
+
+def test_hold_entered_in_a_climb_levels_off_within_the_smoothing_limits():
+    g = Guidance("default")
+    sm = g.mission.smoothing
+    V, a = 140.2, g.mission.alpha_rad
+    gam = math.asin(5.0 / V)  # climbing at 5 m/s
+    nav = nav_state(V, a, alt=4000.0, gamma=gam)
+    g.enter_hold(0.0, nav)
+    x, f = sample(g, 0.0)
+    np.testing.assert_allclose(x[:9], nav[1:10], atol=1e-9)
+    assert f[FF_ALT_RATE] == pytest.approx(5.0, abs=1e-9)
+    # the quintic level-off: 5 m/s in max(15/8 * 5 / 1, sqrt(10/sqrt(3) * 5 / 0.5)) = 9.375 s,
+    # climbing 5 * 9.375 / 2 m on the way
+    T = 9.375
+    for t in (T, T + 100.0):
+        _, f = sample(g, t)
+        assert f[FF_ALT] == pytest.approx(4000.0 + 5.0 * T / 2, abs=1e-6)
+        assert f[FF_ALT_RATE] == pytest.approx(0.0, abs=1e-12)
+    F = np.array([sample(g, t)[1] for t in np.arange(0.0, T + 1.0, 0.01)])
+    assert np.max(np.abs(F[:, FF_ALT_ACCEL])) <= sm.vertical_accel_max * (1 + 1e-9)
+    assert np.max(np.abs(F[:, FF_ALT_JERK])) <= sm.vertical_jerk_max * (1 + 1e-9)
+
+
+def test_hold_entered_in_a_turn_rolls_out_on_the_turned_track():
+    g = Guidance("default")
+    sm = g.mission.smoothing
+    V, a = 140.2, g.mission.alpha_rad
+    w = 2 * math.pi / 300.0  # the thesis' 300 s turn
+    phi = math.atan(V * w / G0)
+    nav = nav_state(V, a, psi=0.0, phi=phi)
+    # a banked body at incidence flies a little off its nose: start from the
+    # reference's own attitude of that coordinated turn so only the roll-out is tested
+    d = mission_dict("thesis_turn")
+    turn = Guidance(Mission.from_dict(d, "turn"))
+    xt, _ = sample(turn, turn.mission.leg_start_s[1] + turn.mission.legs[1].blend_s + 5.0)
+    nav[7:10] = xt[6:9]
+    nav[4:7] = xt[3:6]
+    g.enter_hold(0.0, nav)
+    x, f = sample(g, 0.0)
+    np.testing.assert_allclose(x[6:9], nav[7:10], atol=1e-9)  # bank and heading continuous
+    assert f[FF_TURN_RATE] == pytest.approx(w, rel=1e-9)
+    T = max(15 / 8 * w / sm.turn_accel_max, math.sqrt(10 / math.sqrt(3) * w / sm.turn_jerk_max))
+    _, f = sample(g, T + 50.0)
+    track0 = math.atan2(*ned_velocity(xt)[1::-1])
+    assert f[FF_TRACK] == pytest.approx(track0 + w * T / 2, abs=1e-9)
+    assert f[FF_BANK] == 0.0 and f[FF_TURN_RATE] == 0.0
+
+
+def test_mode_change_while_flying_continues_the_reference():
+    """Mission -> hold mid-descent without nav: the reference is continuous at the
+    switch (position, velocity, attitude), then levels off from the descent."""
+    g = Guidance("default")
+    m = g.mission
+    sm = m.smoothing
+    t = m.leg_start_s[1] + 30.0  # in the 10 m/s descent
+    before = sample(g, t)[0]
+    h = sample(g, t)[1][FF_ALT]
+    g.enter_hold(t, None)
+    x, f = sample(g, t)
+    np.testing.assert_allclose(x[:3], before[:3], atol=1e-9)
+    np.testing.assert_allclose(ned_velocity(x), ned_velocity(before), atol=1e-9)
+    np.testing.assert_allclose(x[6:9], before[6:9], atol=1e-12)
+    # a hair later: still continuous (no jump hidden in the first tick)
+    a, _ = sample(g, t + 1e-4)
+    assert np.all(np.abs(a[:3] - x[:3]) < 0.02) and np.all(np.abs(a[3:9] - x[3:9]) < 1e-5)
+    T = max(15 / 8 * 10.0 / sm.vertical_accel_max,
+            math.sqrt(10 / math.sqrt(3) * 10.0 / sm.vertical_jerk_max))  # 18.75 s
+    _, f = sample(g, t + T + 5.0)
+    assert f[FF_ALT] == pytest.approx(h - 10.0 * T / 2, abs=1e-6)
+    assert f[FF_ALT_RATE] == 0.0
+    # and back to the mission: continuous again, flown from its start where the hold is
+    xh = sample(g, t + 60.0)[0]
+    g.start_mission(t + 60.0, None)
+    assert g.mode == "mission"
+    x, f = sample(g, t + 60.0)
+    np.testing.assert_allclose(x[:3], xh[:3], atol=1e-6)
+    np.testing.assert_allclose(ned_velocity(x), ned_velocity(xh), atol=1e-6)
+    np.testing.assert_allclose(x[6:9], xh[6:9], atol=1e-9)
+
+
+def test_mission_started_from_the_current_state_is_anchored_there():
+    g = Guidance("default")
+    m = g.mission
+    V, a = m.airspeed, m.alpha_rad
+    t0 = 100.0
+    nav = nav_state(V, a, north=500.0, east=700.0, alt=5000.0, psi=90 * DEG)
+    g.start_mission(t0, nav)
+    assert g.mode == "mission"
+    x, f = sample(g, t0)
+    np.testing.assert_allclose(x[:9], nav[1:10], atol=1e-9)
+    # the first leg (15 s level) now runs east from (500, 700)
+    x, f = sample(g, t0 + 10.0)
+    np.testing.assert_allclose(x[:3], [500.0, 700.0 + V * 10.0, -5000.0], atol=1e-6)
+    assert f[FF_TRACK] == pytest.approx(90 * DEG, abs=1e-12)
+    assert sample(g, t0 + 16.0)[1][FF_LEG] == 1  # the descent, 15 s after the start
+    assert not g.mission_done(t0 + m.duration_s - 1.0)
+    assert g.mission_done(t0 + m.duration_s)
+
+
+def test_mission_started_off_its_altitude_is_captured_onto_it():
+    g = Guidance("thesis_hold")
+    m = g.mission
+    sm = m.smoothing
+    nav = nav_state(m.airspeed, m.alpha_rad, alt=5040.0)
+    g.start_mission(0.0, nav)
+    x, f = sample(g, 0.0)
+    assert f[FF_ALT] == pytest.approx(5040.0, abs=1e-9)
+    # 40 m within 1 m/s^2 and 0.5 m/s^3: max(sqrt(5.7735 * 40), cbrt(60 * 40 / 0.5)) s
+    T = max(math.sqrt(10 / math.sqrt(3) * 40.0 / sm.vertical_accel_max),
+            (60 * 40.0 / sm.vertical_jerk_max) ** (1 / 3))
+    F = np.array([sample(g, t)[1] for t in np.arange(0.0, T + 0.5, 0.01)])
+    assert np.max(np.abs(F[:, FF_ALT_ACCEL])) <= sm.vertical_accel_max * (1 + 1e-9)
+    assert np.all(np.diff(F[:, FF_ALT]) <= 1e-12)  # straight down onto it, no overshoot
+    assert sample(g, T)[1][FF_ALT] == 5000.0
+
+
+def test_engagement_inside_a_gust_moves_with_the_air_then_returns():
+    """The aircraft trimmed in a 4 m/s updraft and a 3 m/s side gust: the reference
+    starts with its inertial velocity, hands the air-mass velocity to the controller
+    (gust_ref), keeps the attitude, and is back on the path after the capture."""
+    g = Guidance("thesis_hold")
+    m = g.mission
+    cp = m.capture
+    V, a = m.airspeed, m.alpha_rad
+    # updraft of 4 m/s (NED down -4) and 3 m/s to the right, in body axes at theta = a
+    gust_ned = np.array([0.0, 3.0, -4.0])
+    gb = dcm_body_to_ned(0.0, a, 0.0).T @ gust_ned
+    nav = nav_state(V, a, gust_body=gb)
+    assert g.engage(0.0, nav)
+    x, f = sample(g, 0.0)
+    np.testing.assert_allclose(x[:12], nav[1:13], atol=1e-9)
+    np.testing.assert_allclose(g.gust_ref, gb, atol=1e-12)
+    np.testing.assert_allclose(ned_velocity(x), [V, 3.0, -4.0], atol=1e-9)
+    # vertical: 4 m/s stopped within the air limits; the reference's climb peaks at
+    # 16/81 v T (the return profile's peak, x = 1/3) and comes back
+    Tu = max(3.9402339529697 * 4.0 / cp.air_vertical_accel_max,
+             math.sqrt(36 * 4.0 / cp.air_vertical_jerk_max))
+    ts = np.arange(0.0, Tu + 0.01, 0.005)
+    F = np.array([sample(g, t)[1] for t in ts])
+    assert F[:, FF_ALT].max() - 5000.0 == pytest.approx(16 / 81 * 4.0 * Tu, rel=1e-4)
+    assert np.max(np.abs(F[:, FF_ALT_ACCEL])) <= cp.air_vertical_accel_max * (1 + 1e-9)
+    assert np.max(np.abs(F[:, FF_ALT_JERK])) <= cp.air_vertical_jerk_max * (1 + 1e-9)
+    assert np.all(np.abs(F[:, FF_GAMMA]) < 1e-12)  # the air mass does not tilt the path
+    # lateral: within the horizontal limits, longer; the attitude never moves
+    Tc = max(3.9402339529697 * 3.0 / cp.horizontal_accel_max,
+             math.sqrt(36 * 3.0 / cp.horizontal_jerk_max))
+    X = np.array([sample(g, t)[0] for t in np.arange(0.0, Tc, 0.1)])
+    np.testing.assert_allclose(X[:, 6:9], np.tile(nav[7:10], (len(X), 1)), atol=1e-9)
+    x, f = sample(g, Tc + 0.01)
+    assert not g.gust_ref.any()
+    np.testing.assert_allclose(x[:3], [V * (Tc + 0.01), 0.0, -5000.0], atol=1e-6)
+
+
+def test_capture_reference_is_kinematically_consistent():
+    """During a capture the reported rates are the derivatives of the reported values."""
+    g = Guidance("default")
+    m = g.mission
+    gust_ned = np.array([-2.0, 1.5, -3.0])
+    gb = dcm_body_to_ned(0.0, m.alpha_rad, 0.0).T @ gust_ned
+    nav = nav_state(m.airspeed + 3.0, m.alpha_rad, north=20.0, east=-5.0, alt=5010.0,
+                    gamma=math.asin(2.0 / m.airspeed), gust_body=gb)
+    g.engage(0.0, nav)
+    dt = 0.01
+    ts = np.arange(0.0, 25.0, dt)
+    S = [sample(g, t) for t in ts]
+    X = np.array([s[0] for s in S])
+    F = np.array([s[1] for s in S])
+    V_ned = np.array([ned_velocity(x) for x in X])
+    for i in range(3):
+        np.testing.assert_allclose(np.gradient(X[:, i], dt)[1:-1], V_ned[1:-1, i], atol=2e-3)
+    np.testing.assert_allclose(np.gradient(F[:, FF_ALT], dt)[1:-1], F[1:-1, FF_ALT_RATE],
+                               atol=2e-3)
+    np.testing.assert_allclose(np.gradient(F[:, FF_ALT_RATE], dt)[1:-1],
+                               F[1:-1, FF_ALT_ACCEL], atol=2e-2)  # C2: jerk steps
+    np.testing.assert_allclose(-X[:, 2], F[:, FF_ALT], atol=1e-9)
+
+
+def test_a_state_that_is_no_state_is_not_captured():
+    g = Guidance("default")
+    before = sample(g, 3.0)[0]
+    nav = nav_state(140.2, g.mission.alpha_rad)
+    nav[15] = float("nan")  # no airspeed
+    assert not g.engage(3.0, nav)
+    np.testing.assert_array_equal(sample(g, 3.0)[0], before)
+    g.enter_hold(3.0, nav)  # falls back on the reference
+    np.testing.assert_allclose(sample(g, 3.0)[0][:9], before[:9], atol=1e-9)
