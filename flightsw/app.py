@@ -15,14 +15,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from flightsw.launch import (
-    EXIT_FLIGHT,
-    EXIT_OK,
-    EXIT_UNAVAILABLE,
-    EXIT_USAGE,
-    JITTER_NOTES,
+    FORCE_STOP_WINDOW_S,
+    FlightPlan,
     FlightWatch,
     Interrupted,
     Parser,
@@ -30,23 +25,27 @@ from flightsw.launch import (
     StopSignals,
     Unavailable,
     UsageError,
-    app_kwargs,
-    check_flight_inputs,
-    clean_json,
+    airborne,
+    close_flight,
     command_name,
-    dumps,
     engage,
-    final_mode,
+    executive_fields,
+    exit_status,
+    finish_summary,
     flight_summary,
     int_range,
-    load_flight_config,
-    out_dir,
+    launcher_fields,
+    launcher_main,
     seconds,
-    telemetry_arrays,
+    start_error,
+    write_summary,
 )
 from src_common.config import ConfigError
 
 NAME = "flightsw run"
+#: the bindings that fly a real aircraft: no --duration, and a first stop signal
+#: in the air does not stop (docs/launchers.md, "Stopping")
+ONBOARD_BINDINGS = ("hardware",)
 
 DESCRIPTION = """\
 Run the flight software on the binding its flight config names.
@@ -62,19 +61,25 @@ flight envelope. The gain schedule is the file built by
 (the config's schedule_file, else out/schedule/NAME.npz); a file that no
 longer matches its inputs is refused with the command that rebuilds it.
 
-Without --duration the flight software runs until it is stopped: Ctrl-C or
-SIGTERM ends the flight cleanly (outputs to failsafe), and the summary and
-the flight log are still written into --out."""
+Stopping. hal: sitl runs for --duration, or until Ctrl-C or SIGTERM, which
+end the flight at once (outputs to failsafe: the simulation ends).
+hal: hardware has no --duration: the onboard flight software runs until it is
+stopped, and a stop in the air is the loss of this pitch-unstable aircraft.
+The first Ctrl-C or SIGTERM while it is armed and in the air does not stop: it
+says so and the aircraft flies on; a second one within {window:g} s forces the
+stop (outputs to failsafe). On the ground or disarmed the first one stops.
+The summary and the flight log are written into --out either way."""
 
 EPILOG = """\
 examples:
   {sim} serve --lockstep --port 14560 &
   {cmd} run --config sitl --duration 60 --port 14560
 
-exit codes: 0 ran to --duration; 1 the flight ended in a latched fault
-(failsafe) or the arm was refused; 2 a bad argument, config, mission or
-schedule file (nothing was started); 3 the simulator or the hardware could not
-be reached; 130 stopped by Ctrl-C, 143 by SIGTERM (summary and log written)."""
+exit codes: 0 ran to --duration; 1 a failsafe during the flight, the arm was
+refused, or the flight log cannot be read back; 2 a bad argument, config,
+mission or schedule file (nothing was started); 3 the simulator or the
+hardware could not be reached; 130 stopped by Ctrl-C, 143 by SIGTERM (summary
+and log written)."""
 
 
 def build_parser(prog: str | None = None) -> Parser:
@@ -83,14 +88,16 @@ def build_parser(prog: str | None = None) -> Parser:
 
     cmd = command_name()
     sim = "src-sim" if cmd == "src-flightsw" else "python -m sim"
-    ap = Parser(prog=prog or f"{cmd} run", description=DESCRIPTION.format(cmd=cmd, sim=sim),
+    ap = Parser(prog=prog or f"{cmd} run",
+                description=DESCRIPTION.format(cmd=cmd, sim=sim, window=FORCE_STOP_WINDOW_S),
                 epilog=EPILOG.format(cmd=cmd, sim=sim))
     ap.add_argument("--config", required=True, metavar="NAME|FILE",
                     help="flight config: config/flight/NAME.yaml or a file")
     ap.add_argument("--mission", default=None, metavar="NAME|FILE",
                     help="mission: config/missions/NAME.yaml or a file (default: the config's)")
     ap.add_argument("--duration", type=seconds, default=None, metavar="S",
-                    help="seconds to run (default: until stopped)")
+                    help="hal: sitl: seconds to run (default: until stopped); refused on "
+                         "hal: hardware")
     ap.add_argument("--schedule", default=None, metavar="FILE",
                     help="the built gain schedule (default: the config's schedule_file, else "
                          "out/schedule/NAME.npz)")
@@ -107,51 +114,39 @@ def build_parser(prog: str | None = None) -> Parser:
     return ap
 
 
-class Plan:
-    """Everything checked before anything starts."""
+class Plan(FlightPlan):
+    """Everything checked before anything starts: :class:`FlightPlan`, then the built
+    gain schedule."""
 
     def __init__(self, a: Any):
-        from flightsw.executive import load_executive_config
-        from flightsw.mission_check import load_flight_envelope
-
-        if not (a.progress >= 0 and a.progress < float("inf")):
-            raise UsageError(f"--progress {a.progress}: expected a finite number of "
-                             "seconds >= 0")
-        envelope = load_flight_envelope()
-        self.cfg = load_flight_config(a.config, envelope)
-        self.binding = self.cfg.str("hal", "sitl", choices=("sitl", "hardware"))
-        self.airframe, self.mission = check_flight_inputs(self.cfg, a.mission)
-        self.mission_arg = a.mission
-        self.exe_cfg = load_executive_config()
-        if self.binding == "sitl":
-            from flightsw.hal.config import load_sitl_config
-
-            self.hal_cfg = load_sitl_config()
-        else:
-            from flightsw.hal.config import load_hardware_config
-
-            self.hal_cfg = load_hardware_config()
-        self.schedule_path, self.schedule = _load_schedule(a, self.cfg)
-        self.out = out_dir(a.out)
-        self.log_dir = self.out / "log"
-        self.stats_path = Path(a.stats_json) if a.stats_json else self.out / \
-            "executive_stats.json"
-        if not self.stats_path.parent.is_dir():
-            raise UsageError(f"--stats-json {a.stats_json}: no such folder "
-                             f"{self.stats_path.parent}")
+        super().__init__(a)
+        self.schedule_path, self.schedule = _load_schedule(a)
         self.duration = a.duration
+        self.port = a.port
+        self.onboard = self.binding in ONBOARD_BINDINGS
+
+    def check_binding(self, a: Any) -> None:
         if a.port is not None and self.binding != "sitl":
             raise UsageError(f"--port is for hal: sitl; {self.cfg.path} has hal: "
                              f"{self.binding}")
-        self.port = a.port
+        if a.duration is not None and self.binding in ONBOARD_BINDINGS:
+            raise UsageError(f"--duration is not for hal: {self.binding} ({self.cfg.path}): "
+                             "the onboard flight software runs until stopped")
+
+    def load_hal_config(self) -> Any:
+        if self.binding == "sitl":
+            from flightsw.hal.config import load_sitl_config
+
+            return load_sitl_config()
+        from flightsw.hal.config import load_hardware_config
+
+        return load_hardware_config()
 
 
-def _load_schedule(a: Any, cfg: Any) -> tuple[Path | None, Any]:
+def _load_schedule(a: Any) -> tuple[Path, Any]:
     """The built gain schedule for this flight config, checked against its inputs."""
-    try:
-        from flightsw.control import artifact as art
-    except ImportError:  # pragma: no cover - a checkout without built schedules
-        return None, None
+    from flightsw.control import artifact as art
+
     config = a.config
     path = Path(a.schedule) if a.schedule else art.default_schedule_path(config)
     if not path.exists():
@@ -181,15 +176,7 @@ def _make_hal(plan: Plan) -> Any:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``flightsw run``; returns the exit status (docs/launchers.md)."""
-    wall0 = time.monotonic()
-    a = build_parser().parse_args(argv)
-    progress = Progress(NAME)
-    try:
-        plan = Plan(a)
-    except (ConfigError, UsageError) as exc:
-        print(f"{NAME}: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    return _run(a, plan, progress, wall0)
+    return launcher_main(NAME, build_parser, Plan, _run, argv)
 
 
 def _run(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
@@ -197,11 +184,10 @@ def _run(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
     from flightsw.hal.base import HalError
     from flightsw.vehicle import FlightApp
 
-    hal = app = exe = stats = watch = None
+    hal = app = exe = stats = None
     refused: str | None = None
     run_wall0: float | None = None
     error: tuple[int, str] | None = None
-    faulted: tuple[bool, str | None] = (False, None)
     sig = StopSignals()
     with sig:
         try:
@@ -209,8 +195,8 @@ def _run(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
             # build and warm up before connecting: a real-time server starts
             # stepping at HELLO
             with progress.step("building the flight software", "flight software built"):
-                app = FlightApp(hal, plan.cfg, plan.mission_arg,
-                                **app_kwargs(schedule=plan.schedule, log_dir=plan.log_dir))
+                app = FlightApp(hal, plan.cfg, plan.mission_arg, schedule=plan.schedule,
+                                log_dir=plan.log_dir)
             with progress.step("warming up the control chain", "warmed up"):
                 app.warm_up()
             if plan.binding == "sitl":
@@ -225,91 +211,49 @@ def _run(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
                                           f"with: {cmd} serve --port {port}") from None
             exe = Executive(hal, plan.exe_cfg)
             app.bind(exe)
-            refused = engage(app, hal)
+            refused = engage(app)
             if refused is None:
-                sig.attach(exe.stop)
+                if plan.onboard:
+                    in_air_cfg = plan.vehicle.commander.in_air
+                    sig.attach(exe.stop, in_air=lambda: airborne(app, in_air_cfg),
+                               say=progress.say)
+                else:
+                    sig.attach(exe.stop)
                 until = (f"for {plan.duration:g} s" if plan.duration is not None
                          else "until stopped (Ctrl-C)")
                 progress.say(f"running '{plan.mission.name}' on {plan.binding} {until}")
                 run_wall0 = time.monotonic()
                 watch = FlightWatch(progress, hal.time_s, plan.duration, exe.stop, a.progress,
-                                    None, lambda: final_mode(app))
+                                    None, lambda: app.mode_name)
                 with watch:
                     stats = exe.run(duration_s=plan.duration, stats_json=plan.stats_path)
                 sig.detach()
             else:
                 progress.say(f"arm refused: {refused}")
-        except Interrupted as exc:
-            if run_wall0 is None:
-                error = (128 + exc.signum, f"stopped by {exc} before the flight started; "
-                         "nothing was flown")
-        except Unavailable as exc:
-            error = (EXIT_UNAVAILABLE, str(exc))
-        except HalError as exc:
-            error = (EXIT_UNAVAILABLE, str(exc))
-        except ConfigError as exc:
-            error = (EXIT_USAGE, str(exc))
+        except (Interrupted, Unavailable, HalError, ConfigError) as exc:
+            error = start_error(exc, run_wall0 is not None)
         finally:
-            if hal is not None:
-                faulted = (bool(hal.faulted), hal.failsafe_reason)
-            try:
-                close = getattr(app, "close", None)
-                if callable(close):
-                    close()  # flushes and closes the flight log
-            finally:
-                if hal is not None:
-                    hal.close()  # outputs to failsafe on the way out
+            closed = close_flight(app, hal)
     if error is not None:
         print(f"{NAME}: {error[1]}", file=sys.stderr)
         return error[0]
     if stats is None and exe is not None and run_wall0 is not None:
         stats = exe.stats()
-    summary = _summary(plan, app, stats or {}, faulted, sig.name, refused, wall0, run_wall0)
-    text = dumps(summary)
-    (plan.out / "summary.json").write_text(text + "\n")
-    print(text)
-    if sig.exit_code is not None:
-        progress.say(f"stopped by {sig.name}; summary and log written to {plan.out}")
-        return sig.exit_code
-    if refused is not None or faulted[0]:
-        return EXIT_FLIGHT
-    return EXIT_OK
+    summary, log_error = _summary(plan, app, stats or {}, closed, sig.name, refused, wall0,
+                                  run_wall0)
+    write_summary(plan.out, summary)
+    return exit_status(sig, summary, log_error, progress, plan.out)
 
 
-def _summary(plan: Plan, app: Any, stats: dict, faulted: tuple, stopped_by: str | None,
-             refused: str | None, wall0: float, run_wall0: float | None) -> dict[str, Any]:
-    log = telemetry_arrays(app, plan.log_dir)
-    np.savez_compressed(plan.out / "flight_log.npz", **log)
-    summary = flight_summary(app, log)
+def _summary(plan: Plan, app: Any, stats: dict, closed: Any, stopped_by: str | None,
+             refused: str | None, wall0: float, run_wall0: float | None
+             ) -> tuple[dict[str, Any], str | None]:
+    summary, _, log_error = flight_summary(app, plan.log_dir)
+    summary.update(launcher_fields(app, plan, closed, stopped_by=stopped_by, refused=refused,
+                                   wall0=wall0, run_wall0=run_wall0))
     lockstep = bool(app.hal.lockstep)
-    summary.update({
-        "mission": app.mission.name, "mission_file": app.mission.source, "arch": app.arch,
-        "binding": plan.binding,
-        "schedule_file": str(plan.schedule_path) if plan.schedule_path else None,
-        "final_mode": final_mode(app),
-        "stopped_by": stopped_by,
-        "arm_refused": refused,
-        "wall_time_s": time.monotonic() - wall0,
-        "startup_wall_s": (run_wall0 - wall0) if run_wall0 is not None else None,
-        "executive": {"ticks": stats.get("ticks", 0), "slips": stats.get("slips", 0),
-                      "hal_time_s": stats.get("sim_time_s", 0.0),
-                      "loop_wall_s": stats.get("wall_time_s", 0.0),
-                      "jitter_us": None if lockstep else stats.get("jitter_us"),
-                      "jitter_note": JITTER_NOTES[lockstep]},
-        "files": {"flight_log": plan.log_dir.name + "/", "telemetry": "flight_log.npz",
-                  "executive_stats": str(plan.stats_path)},
-        "failsafe_during_flight": faulted[0],
-        "failsafe_reason": faulted[1] if faulted[0] else None,
-    })
-    vehicle = getattr(app, "vehicle_summary", None)
-    if callable(vehicle):
-        v = vehicle()
-        summary["vehicle"] = v
-        if v["commander"]["failsafe"] != "none" and not faulted[0]:
-            # a failsafe action of the commander (nav lost, task fault) is one too
-            summary["failsafe_during_flight"] = True
-            summary["failsafe_reason"] = (f"{v['commander']['failsafe']}: "
-                                          f"{v['commander']['failsafe_reason']}")
-    summary, bad = clean_json(summary)
-    summary["nonfinite_fields"] = bad
-    return summary
+    summary["binding"] = plan.binding
+    summary["schedule_file"] = str(plan.schedule_path)
+    summary["executive"] = {**executive_fields(stats, lockstep),
+                            "hal_time_s": stats.get("sim_time_s", 0.0)}
+    return finish_summary(summary, app), log_error

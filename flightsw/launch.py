@@ -7,7 +7,12 @@
 - progress lines on stderr, with a heartbeat for a long step
   (:class:`Progress`);
 - SIGINT and SIGTERM turned into a clean stop of the executive
-  (:class:`StopSignals`);
+  (:class:`StopSignals`), and on the onboard binding a first signal in the
+  air that does not stop (:func:`stop_decision`, :func:`airborne`);
+- what both launchers check before anything starts (:class:`FlightPlan`),
+  how every flight ends (:func:`close_flight`), and the summary fields they
+  share (:func:`flight_summary`, :func:`launcher_fields`,
+  :func:`finish_summary`, :func:`exit_status`);
 - JSON without Infinity or NaN (:func:`clean_json`).
 
 Exit codes (``docs/launchers.md``): :data:`EXIT_OK`, :data:`EXIT_FLIGHT`,
@@ -30,6 +35,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +44,7 @@ import numpy as np
 from src_common.config import ConfigError, Section, load_yaml, resolve_config
 
 EXIT_OK = 0
-EXIT_FLIGHT = 1  # the flight ended in a latched fault (failsafe) or the arm was refused
+EXIT_FLIGHT = 1  # a failsafe during the flight, the arm refused, or the flight log unreadable
 EXIT_USAGE = 2  # bad argument, config or mission: nothing was started
 EXIT_UNAVAILABLE = 3  # the simulator or the hardware could not be started or reached
 
@@ -50,6 +56,13 @@ JITTER_NOTES = {
           "is no wall-clock deadline to be late for, so no jitter (null)",
     False: "lateness of each tick's start behind its wall-clock deadline: p50, p99, max in us",
 }
+#: wall seconds within which a second stop signal forces the stop of a flight in the air on
+#: the onboard binding (the first one only warns; docs/launchers.md, "Stopping")
+FORCE_STOP_WINDOW_S = 5.0
+#: config/vehicle.yaml, or a copy (None: the loaders' default, config/vehicle.yaml)
+VEHICLE_CONFIG: Path | None = None
+#: config/flightlog.yaml, or a copy
+FLIGHTLOG_CONFIG: str | Path = "flightlog"
 #: architectures the flight application flies (flightsw/vehicle.py)
 FLIGHT_ARCHS = ("lq-alloc", "thesis-pinv")
 #: keys of a flight config (config/flight/*.yaml) and what each holds
@@ -61,7 +74,6 @@ FLIGHT_KEYS = {
     "actuators": "actuator model of the design: realistic | instant",
     "weights": "LQ weight set (config/control/lq.yaml sets)",
     "schedule": "gain-schedule grid: alt_m, mach",
-    "telemetry_log_hz": "telemetry log rate, Hz",
     "schedule_file": "the built gain schedule (python -m flightsw schedule build)",
     "notes": "free text",
 }
@@ -126,18 +138,6 @@ def speed(text: str) -> float:
     return v
 
 
-def seed(text: str) -> int:
-    """A turbulence seed: an integer 0 .. 2**32 - 1 (it travels as 32 bits)."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer 0..4294967295, "
-                                         f"got {text!r}") from None
-    if not 0 <= v <= 0xFFFFFFFF:
-        raise argparse.ArgumentTypeError(f"expected an integer 0..4294967295, got {text!r}")
-    return v
-
-
 def int_range(lo: int, hi: int) -> Callable[[str], int]:
     def parse(text: str) -> int:
         try:
@@ -150,6 +150,11 @@ def int_range(lo: int, hi: int) -> Callable[[str], int]:
         return v
 
     return parse
+
+
+def seed(text: str) -> int:
+    """A turbulence seed: an integer 0 .. 2**32 - 1 (it travels as 32 bits)."""
+    return int_range(0, 0xFFFFFFFF)(text)
 
 
 def out_dir(path: str, what: str = "--out") -> Path:
@@ -211,7 +216,6 @@ def load_flight_config(name_or_path: str, envelope: Any = None) -> Section:
     cfg.str("arch", "lq-alloc", choices=FLIGHT_ARCHS)
     cfg.str("actuators", "realistic", choices=("realistic", "instant"))
     cfg.str("weights", "ours")
-    cfg.float("telemetry_log_hz", 20.0, positive=True)
     sch = cfg.section("schedule", required=False)
     for k in sch.data:
         if k not in ("alt_m", "mach"):
@@ -255,72 +259,290 @@ def check_flight_inputs(cfg: Section, mission: str | None) -> tuple[Any, Any]:
     return af, m
 
 
-# ------------------------------------------------------------ the application
+# ------------------------------------------------------------------ the plan
 
 
-def app_kwargs(**candidates: Any) -> dict[str, Any]:
-    """The keyword arguments (flight-log folder, schedule) the flight application takes."""
-    import inspect
+@dataclass(frozen=True)
+class VehicleConfigs:
+    """The sections of ``config/vehicle.yaml`` the flight application reads, checked."""
 
-    from flightsw.vehicle import FlightApp
+    commander: Any
+    prearm: Any
+    navgate: Any
+    health: Any
 
-    params = inspect.signature(FlightApp).parameters
-    return {k: v for k, v in candidates.items() if k in params and v is not None}
 
+def load_vehicle_configs(path: str | Path | None = None) -> VehicleConfigs:
+    """Every section of ``config/vehicle.yaml`` (or ``path``) the vehicle reads, checked now.
 
-def telemetry_arrays(app: Any, log_dir: Path) -> dict[str, np.ndarray]:
-    """The flight's telemetry arrays (t, x, ref, surfaces, thrust, u).
-
-    From the flight log the application wrote (``log_dir``), or from its
-    in-memory telemetry where it keeps one.
+    Raises
+    ------
+    ConfigError
+        Names the file and the key.
     """
-    trimmed = getattr(app, "trimmed_log", None)
-    if callable(trimmed):
-        return trimmed()
+    from flightsw.commander import load_commander_config
+    from flightsw.health import load_health_config
+    from flightsw.navgate import load_navgate_config
+    from flightsw.prearm import load_prearm_config
+
+    if path is not None:
+        read_yaml(path)  # a binary file is named as such
+    return VehicleConfigs(load_commander_config(path), load_prearm_config(path),
+                          load_navgate_config(path), load_health_config(path))
+
+
+class FlightPlan:
+    """Everything both launchers check before anything starts (docs/launchers.md).
+
+    In this order: the launcher's own arguments (:meth:`check_arguments`),
+    the flight config (the gain-schedule grid inside the envelope), the
+    arguments that depend on its binding (:meth:`check_binding`), the
+    airframe, weight set and mission (against the envelope), every section
+    of ``config/vehicle.yaml`` the vehicle reads, the executive config,
+    ``config/flightlog.yaml`` (its ring against the executive's base rate),
+    the HAL config (:meth:`load_hal_config`), the ``--out`` folder (created)
+    and the ``--stats-json`` folder. A subclass adds what only its launcher
+    needs after that.
+
+    Raises
+    ------
+    UsageError, ConfigError
+        One line naming the argument, or the file and the key.
+    """
+
+    def __init__(self, a: Any):
+        from flightsw.executive import load_executive_config
+        from flightsw.flightlog.config import load_flightlog_config
+        from flightsw.navgate import load_envelope
+
+        if not (a.progress >= 0 and a.progress < math.inf):
+            raise UsageError(f"--progress {a.progress}: expected a finite number of "
+                             "seconds >= 0")
+        self.check_arguments(a)
+        if VEHICLE_CONFIG is not None:
+            read_yaml(VEHICLE_CONFIG)
+        envelope = load_envelope(VEHICLE_CONFIG)
+        self.cfg = load_flight_config(a.config, envelope)
+        self.binding = self.cfg.str("hal", "sitl", choices=("sitl", "hardware"))
+        self.check_binding(a)
+        self.airframe, self.mission = check_flight_inputs(self.cfg, a.mission)
+        self.mission_arg = a.mission
+        self.vehicle = load_vehicle_configs(VEHICLE_CONFIG)
+        self.exe_cfg = load_executive_config()
+        self.flightlog_cfg = load_flightlog_config(
+            FLIGHTLOG_CONFIG, control_rate_hz=self.exe_cfg.base_rate_hz)
+        self.hal_cfg = self.load_hal_config()
+        self.out = out_dir(a.out)
+        self.log_dir = self.out / self.flightlog_cfg.subdir
+        self.stats_path = Path(a.stats_json) if a.stats_json else \
+            self.out / "executive_stats.json"
+        if not self.stats_path.parent.is_dir():
+            raise UsageError(f"--stats-json {a.stats_json}: no such folder "
+                             f"{self.stats_path.parent}")
+
+    def check_arguments(self, a: Any) -> None:
+        """The launcher's own argument checks that need no config."""
+
+    def check_binding(self, a: Any) -> None:
+        """The argument checks that depend on the flight config's ``hal:`` binding."""
+
+    def load_hal_config(self) -> Any:
+        """The HAL config the flight will open."""
+        raise NotImplementedError
+
+
+# ------------------------------------------------------------------ the flight
+
+
+def launcher_main(name: str, build_parser: Callable[[], Parser], plan: Callable[[Any], Any],
+                  fly: Callable[[Any, Any, Progress, float], int],
+                  argv: list[str] | None) -> int:
+    """A launcher's entry point: the arguments, then ``plan(args)`` (every check; a
+    user error is one line and :data:`EXIT_USAGE`), then ``fly(args, plan, progress,
+    wall0)``; returns the exit status."""
+    wall0 = time.monotonic()
+    a = build_parser().parse_args(argv)
+    progress = Progress(name)
+    try:
+        checked = plan(a)
+    except (ConfigError, UsageError) as exc:
+        print(f"{name}: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    return fly(a, checked, progress, wall0)
+
+
+def start_error(exc: BaseException, flying: bool, hal_hint: str = "") -> tuple[int, str] | None:
+    """Exit code and line for what ended a launcher before or during the flight.
+
+    A stop signal before the flight started: 128 + the signal; during it (a
+    second signal), None: the summary is still written. A config error:
+    :data:`EXIT_USAGE`. The simulator or the hardware (:class:`Unavailable`,
+    a :class:`~flightsw.hal.base.HalError`, ``hal_hint`` after it):
+    :data:`EXIT_UNAVAILABLE`.
+    """
+    if isinstance(exc, Interrupted):
+        return None if flying else (128 + exc.signum, f"stopped by {exc} before the flight "
+                                    "started; nothing was flown")
+    if isinstance(exc, ConfigError):
+        return EXIT_USAGE, str(exc)
+    if isinstance(exc, Unavailable):
+        return EXIT_UNAVAILABLE, str(exc)
+    return EXIT_UNAVAILABLE, f"{exc}{hal_hint}"
+
+
+
+def engage(app: Any) -> str | None:
+    """Arm through the commander (pre-arm checks first): its refusal, or None when armed."""
+    res = app.engage()
+    return None if res.accepted else (res.reason or "refused")
+
+
+def airborne(app: Any, in_air_cfg: Any) -> bool:
+    """The commander is armed and the nav the chain flies on says the aircraft is in
+    the air (:func:`flightsw.commander.in_air_nav`; unknown nav counts as in the air)."""
+    from flightsw.commander import in_air_nav
+
+    return bool(app.commander.armed and in_air_nav(app.nav, in_air_cfg))
+
+
+@dataclass(frozen=True)
+class Closed:
+    """How the HAL stood when the flight was closed."""
+
+    faulted: bool  # a fault had latched the outputs at failsafe
+    failsafe_reason: str | None  # that fault's reason
+
+
+def close_flight(app: Any, hal: Any) -> Closed:
+    """The end of every flight, however it ended (also after an error).
+
+    The HAL's latched fault is taken first; then the application is closed
+    (the flight log flushed and closed), then the HAL (outputs to their
+    failsafe values; on SITL the BYE to the simulator), even when closing
+    the application failed.
+    """
+    closed = Closed(False, None)
+    if hal is not None and hal.faulted:
+        closed = Closed(True, hal.failsafe_reason)
+    try:
+        if app is not None:
+            app.close()
+    finally:
+        if hal is not None:
+            hal.close()
+    return closed
+
+
+# --------------------------------------------------------------- the summary
+
+
+def read_flight(log_dir: Path) -> tuple[dict[str, np.ndarray], float]:
+    """The flight arrays (t, x, ref, surfaces, thrust, u) of the flight log in
+    ``log_dir`` (the last flight there: this run's), and the HAL time its
+    records span, s (``duration_s`` of ``flightsw log --json``).
+
+    Raises
+    ------
+    FlightLogError
+        The log is missing or damaged (names the file and the offset).
+    """
     from flightsw.flightlog.convert import flight_arrays
     from flightsw.flightlog.reader import read_log
 
-    try:
-        return flight_arrays(read_log(log_dir).records)
-    except (OSError, ValueError):
-        empty = np.zeros((0, 12))
-        return {"t": np.zeros(0), "x": empty, "ref": empty.copy(),
-                "surfaces": np.zeros((0, 4)), "thrust": np.zeros(0), "u": np.zeros((0, 5))}
+    r = read_log(log_dir).records
+    span = float(r["t"][-1] - r["t"][0]) if r.shape[0] else 0.0
+    return flight_arrays(r), span
 
 
-def engage(app: Any, hal: Any) -> str | None:
-    """Arm (through the commander when the application has one); the refusal, or None."""
-    fn = getattr(app, "engage", None)
-    if fn is None:
-        hal.arm()  # an application without a commander: arm the HAL directly
-        return None
-    res = fn()
-    if res is False:
-        return "refused"
-    if isinstance(res, str):
-        return res or None
-    if res is not None and hasattr(res, "accepted"):  # the commander's CommandResult
-        return None if res.accepted else (getattr(res, "reason", "") or "refused")
-    if res is not None and hasattr(res, "ok") and not res.ok:
-        summary = getattr(res, "summary", None)
-        return summary() if callable(summary) else str(res)
-    return None
+def flight_summary(app: Any, log_dir: Path) -> tuple[dict[str, Any], dict | None, str | None]:
+    """The flight figures from the flight log: ``(figures, flight arrays, error)``.
 
-
-def final_mode(app: Any) -> str | None:
-    m = getattr(app, "mode_name", None)
-    if callable(m):
-        m = m()
-    return None if m is None else str(m)
-
-
-def flight_summary(app: Any, log: dict) -> dict[str, Any]:
-    """The lead's :func:`summarise` on the log, or nulls (with the reason) for no log."""
+    The figures are :func:`flightsw.vehicle.summarise`'s, with ``duration_s``
+    the HAL time the log's records span (mission time stops in ``terminate``
+    and ``standby``, so it would under-report the flight). No records (the arm
+    was refused): ``flight_figures`` says so. A log that cannot be read is an
+    error (its text third, the arrays None), not an empty flight.
+    """
+    from flightsw.flightlog.format import FlightLogError
     from flightsw.vehicle import summarise
 
+    try:
+        log, span = read_flight(log_dir)
+    except FlightLogError as exc:
+        return {"flight_figures": f"the flight log cannot be read: {exc}"}, None, str(exc)
     if log["t"].size == 0:
-        return {"duration_s": 0.0, "flight_figures": "no telemetry was logged"}
-    return summarise(log, app.af)
+        return {"duration_s": 0.0, "flight_figures": "no telemetry was logged"}, log, None
+    figures = summarise(log, app.af)
+    figures["duration_s"] = span
+    return figures, log, None
+
+
+def executive_fields(stats: dict, lockstep: bool, loop_wall_s: float | None = None
+                     ) -> dict[str, Any]:
+    """``executive`` of the summary, the fields both launchers write."""
+    return {"ticks": stats.get("ticks", 0), "slips": stats.get("slips", 0),
+            "loop_wall_s": stats.get("wall_time_s", loop_wall_s or 0.0),
+            "jitter_us": None if lockstep else stats.get("jitter_us"),
+            "jitter_note": JITTER_NOTES[lockstep]}
+
+
+def launcher_fields(app: Any, plan: FlightPlan, closed: Closed, *, stopped_by: str | None,
+                    refused: str | None, wall0: float, run_wall0: float | None
+                    ) -> dict[str, Any]:
+    """The summary fields both launchers write (docs/launchers.md)."""
+    return {
+        "mission": app.mission.name, "mission_file": app.mission.source, "arch": app.arch,
+        "final_mode": app.mode_name,
+        "stopped_by": stopped_by,
+        "ended_in_air": airborne(app, plan.vehicle.commander.in_air),
+        "arm_refused": refused,
+        "wall_time_s": time.monotonic() - wall0,
+        "startup_wall_s": (run_wall0 - wall0) if run_wall0 is not None else None,
+        "files": {"flight_log": plan.log_dir.name + "/",
+                  "executive_stats": str(plan.stats_path)},
+        "failsafe_during_flight": closed.faulted,
+        "failsafe_reason": closed.failsafe_reason,
+    }
+
+
+def finish_summary(summary: dict[str, Any], app: Any) -> dict[str, Any]:
+    """The vehicle's own account added, then strict JSON values (``nonfinite_fields``).
+
+    A failsafe action of the commander (nav lost, task fault) is a failsafe
+    during the flight too, when no fault had latched the outputs.
+    """
+    v = app.vehicle_summary()
+    summary["vehicle"] = v
+    cmd = v["commander"]
+    if cmd["failsafe"] != "none" and not summary["failsafe_during_flight"]:
+        summary["failsafe_during_flight"] = True
+        summary["failsafe_reason"] = f"{cmd['failsafe']}: {cmd['failsafe_reason']}"
+    summary, bad = clean_json(summary)
+    summary["nonfinite_fields"] = bad  # null above because the value was inf or NaN
+    return summary
+
+
+def write_summary(out: Path, summary: dict[str, Any]) -> None:
+    """``summary.json`` in ``out``, and the same on stdout."""
+    text = dumps(summary)
+    (out / "summary.json").write_text(text + "\n")
+    print(text)
+
+
+def exit_status(sig: StopSignals, summary: dict[str, Any], log_error: str | None,
+                progress: Progress, out: Path, sim_exited: bool = False) -> int:
+    """The exit code after a written summary (docs/launchers.md, "Exit codes")."""
+    if log_error is not None:
+        progress.say(f"the flight log cannot be read: {log_error}")
+    if sig.exit_code is not None:
+        progress.say(f"stopped by {sig.name}; summary and log written to {out}")
+        return sig.exit_code
+    if sim_exited:
+        return EXIT_UNAVAILABLE
+    if (summary["arm_refused"] is not None or summary["failsafe_during_flight"]
+            or log_error is not None):
+        return EXIT_FLIGHT
+    return EXIT_OK
 
 
 # ---------------------------------------------------------------------- progress
@@ -336,7 +558,9 @@ class Progress:
         self.heartbeat_s = heartbeat_s
         self.quiet = quiet
         self.t0 = time.monotonic()
-        self._lock = threading.Lock()
+        # re-entrant: a signal handler (main thread) may say something while the
+        # main thread is inside say()
+        self._lock = threading.RLock()
 
     def say(self, msg: str) -> None:
         if self.quiet:
@@ -423,6 +647,38 @@ class FlightWatch:
 # ----------------------------------------------------------------------- signals
 
 
+#: what a stop signal does during a flight (:func:`stop_decision`)
+STOP, WARN, FORCE = "stop", "warn", "force"
+
+
+def stop_decision(in_air: bool, now: float, warned_at: float | None, window_s: float) -> str:
+    """What a stop signal does to a flight on the onboard binding.
+
+    Parameters
+    ----------
+    in_air
+        The commander is armed and the aircraft in the air (:func:`airborne`).
+    now, warned_at
+        Wall time of this signal, and of the last one that only warned (None:
+        none yet), s.
+    window_s
+        How long after a warning a second signal forces the stop, s.
+
+    Returns
+    -------
+    str
+        :data:`STOP` (on the ground or disarmed: the first signal stops),
+        :data:`WARN` (in the air: keep flying, say how to force the stop),
+        or :data:`FORCE` (in the air, a second signal within ``window_s`` of
+        the warning: stop, the outputs go to failsafe in the air).
+    """
+    if not in_air:
+        return STOP
+    if warned_at is not None and 0.0 <= now - warned_at <= window_s:
+        return FORCE
+    return WARN
+
+
 class StopSignals:
     """SIGINT and SIGTERM as a clean stop.
 
@@ -431,11 +687,20 @@ class StopSignals:
     ``attach(stop)``: the first signal calls ``stop()`` (the executive ends
     its tick and returns; the launcher writes its summary and log); a second
     one raises :class:`Interrupted`. The previous handlers come back on exit.
+
+    ``attach(stop, in_air=..., say=...)`` (the onboard binding): a signal while
+    ``in_air()`` is true only warns (``say``) and the flight goes on; another
+    within ``window_s`` forces the stop (:func:`stop_decision`).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
         self.signum: int | None = None
+        self._clock = clock
         self._stop: Callable[[], None] | None = None
+        self._in_air: Callable[[], bool] | None = None
+        self._say: Callable[[str], None] | None = None
+        self._window_s = FORCE_STOP_WINDOW_S
+        self._warned_at: float | None = None
         self._old: dict[int, Any] = {}
 
     def __enter__(self) -> StopSignals:
@@ -447,8 +712,13 @@ class StopSignals:
         for s, h in self._old.items():
             signal.signal(s, h)
 
-    def attach(self, stop: Callable[[], None]) -> None:
+    def attach(self, stop: Callable[[], None], in_air: Callable[[], bool] | None = None,
+               say: Callable[[str], None] | None = None,
+               window_s: float = FORCE_STOP_WINDOW_S) -> None:
         self._stop = stop
+        self._in_air = in_air
+        self._say = say
+        self._window_s = window_s
 
     def detach(self) -> None:
         self._stop = None
@@ -462,11 +732,21 @@ class StopSignals:
         return 128 + self.signum if self.signum is not None else None
 
     def _handle(self, signum: int, frame: Any) -> None:
-        first = self.signum is None
-        self.signum = signum
-        if first and self._stop is not None:
+        if self.signum is None and self._stop is not None:
+            if self._in_air is not None:
+                now = self._clock()
+                what = stop_decision(self._in_air(), now, self._warned_at, self._window_s)
+                if what == WARN:
+                    self._warned_at = now
+                    if self._say is not None:
+                        self._say(f"in the air: still flying; send the signal again within "
+                                  f"{self._window_s:g} s to force the stop (outputs to "
+                                  "failsafe)")
+                    return
+            self.signum = signum
             self._stop()
             return
+        self.signum = self.signum or signum
         raise Interrupted(signum)
 
 

@@ -16,18 +16,11 @@ import select
 import subprocess
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from flightsw.launch import (
-    EXIT_FLIGHT,
-    EXIT_OK,
-    EXIT_UNAVAILABLE,
-    EXIT_USAGE,
-    JITTER_NOTES,
     TURBULENCE_LEVELS,
+    FlightPlan,
     FlightWatch,
     Interrupted,
     Parser,
@@ -35,21 +28,21 @@ from flightsw.launch import (
     StopSignals,
     Unavailable,
     UsageError,
-    app_kwargs,
-    check_flight_inputs,
-    clean_json,
+    close_flight,
     command_name,
-    dumps,
     engage,
-    final_mode,
+    executive_fields,
+    exit_status,
+    finish_summary,
     flight_summary,
     int_range,
-    load_flight_config,
-    out_dir,
+    launcher_fields,
+    launcher_main,
     seconds,
     seed,
     speed,
-    telemetry_arrays,
+    start_error,
+    write_summary,
 )
 from src_common.config import ConfigError
 
@@ -67,15 +60,18 @@ built (gain schedule, control chain), the simulator started, the link
 connected, the aircraft armed and the mission flown. Into --out go:
 
   summary.json          the flight in figures (every field: docs/launchers.md)
-  flight_log.npz        telemetry at the telemetry rate
+  log/                  the flight log, every control tick (the folder is
+                        config/flightlog.yaml's subdir); read it with
+                        {cmd} log OUT [--json | --csv FILE]
   executive_stats.json  task times, slips, events of the executive
-  sitl-*.png            plots (not with --no-plots)
+  sitl-*.png            plots made from the flight log (not with --no-plots)
 
 Lockstep (the default) steps the simulator once per control tick, as fast as
 the machine allows; --realtime paces it on the wall clock.
 
-Ctrl-C or SIGTERM ends the flight early: the simulator is stopped, and the
-summary and log are still written."""
+Ctrl-C or SIGTERM ends the flight at once, in the air (a simulation ending is
+not an aircraft lost; flightsw run on hal: hardware asks twice): the simulator
+is stopped, and the summary and log are still written."""
 
 EPILOG = """\
 examples:
@@ -83,10 +79,10 @@ examples:
   {cmd} sitl --mission config/missions/thesis_turn.yaml --turbulence light --seed 3
   {cmd} sitl --realtime --duration 60
 
-exit codes: 0 flown; 1 the flight ended in a latched fault (failsafe) or the arm
-was refused; 2 a bad argument, config or mission (nothing was started);
-3 the simulator did not start or went away; 130 stopped by Ctrl-C, 143 by
-SIGTERM (summary and log written)."""
+exit codes: 0 flown; 1 a failsafe during the flight, the arm was refused, or the
+flight log cannot be read back; 2 a bad argument, config or mission (nothing
+was started); 3 the simulator did not start or went away; 130 stopped by
+Ctrl-C, 143 by SIGTERM (summary and log written)."""
 
 
 def _cpu_times() -> dict[int, tuple[int, int]]:
@@ -194,7 +190,7 @@ def build_parser(prog: str | None = None) -> Parser:
     from flightsw.executive import add_stats_argument
 
     cmd = command_name()
-    ap = Parser(prog=prog or f"{cmd} sitl", description=DESCRIPTION,
+    ap = Parser(prog=prog or f"{cmd} sitl", description=DESCRIPTION.format(cmd=cmd),
                 epilog=EPILOG.format(cmd=cmd))
     ap.add_argument("--config", default="sitl", metavar="NAME|FILE",
                     help="flight config: config/flight/NAME.yaml or a file (default: sitl)")
@@ -236,37 +232,25 @@ def build_parser(prog: str | None = None) -> Parser:
     return ap
 
 
-class Plan:
-    """Everything checked before anything starts."""
+class Plan(FlightPlan):
+    """Everything checked before anything starts (:class:`FlightPlan`; the HAL is SITL's)."""
 
     def __init__(self, a: Any):
-        from flightsw.executive import load_executive_config
-        from flightsw.hal.config import load_sitl_config
-        from flightsw.mission_check import load_flight_envelope
+        super().__init__(a)
+        self.duration = a.duration if a.duration is not None else self.mission.duration_s + 5.0
 
-        if not (a.progress >= 0 and a.progress < float("inf")):
-            raise UsageError(f"--progress {a.progress}: expected a finite number of "
-                             "seconds >= 0")
+    def check_arguments(self, a: Any) -> None:
         if a.cpu not in ("auto", "none"):
             allowed = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
                 else []
             if not a.cpu.isdigit() or (allowed and int(a.cpu) not in allowed):
                 raise UsageError(f"--cpu {a.cpu}: expected auto, none or one of the CPUs "
                                  f"this process may use {allowed}")
-        envelope = load_flight_envelope()
-        self.cfg = load_flight_config(a.config, envelope)
-        self.airframe, self.mission = check_flight_inputs(self.cfg, a.mission)
-        self.mission_arg = a.mission
-        self.sitl_cfg = load_sitl_config()
-        self.exe_cfg = load_executive_config()
-        self.out = out_dir(a.out)
-        self.stats_path = Path(a.stats_json) if a.stats_json else self.out / \
-            "executive_stats.json"
-        if not self.stats_path.parent.is_dir():
-            raise UsageError(f"--stats-json {a.stats_json}: no such folder "
-                             f"{self.stats_path.parent}")
-        self.log_dir = self.out / "log"
-        self.duration = a.duration if a.duration is not None else self.mission.duration_s + 5.0
+
+    def load_hal_config(self) -> Any:
+        from flightsw.hal.config import load_sitl_config
+
+        return load_sitl_config()
 
 
 def _spawn_server(a: Any) -> subprocess.Popen:
@@ -326,15 +310,7 @@ def _stop_server(proc: subprocess.Popen | None) -> int | None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``flightsw sitl``; returns the exit status (docs/launchers.md)."""
-    wall0 = time.monotonic()
-    a = build_parser().parse_args(argv)
-    progress = Progress(NAME)
-    try:
-        plan = Plan(a)
-    except (ConfigError, UsageError) as exc:
-        print(f"{NAME}: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    return _fly(a, plan, progress, wall0)
+    return launcher_main(NAME, build_parser, Plan, _fly, argv)
 
 
 def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
@@ -362,10 +338,10 @@ def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
             # the flight software before the simulator starts, so nothing of
             # it runs on a failed build, and before connecting: in real time
             # the server starts stepping at our HELLO.
-            hal = SitlHal(plan.sitl_cfg, port=0)
+            hal = SitlHal(plan.hal_cfg, port=0)
             with progress.step("building the flight software (gain schedule, control chain)",
                                "flight software built"):
-                app = FlightApp(hal, plan.cfg, plan.mission_arg, **app_kwargs(log_dir=plan.log_dir))
+                app = FlightApp(hal, plan.cfg, plan.mission_arg, log_dir=plan.log_dir)
             with progress.step("warming up the control chain", "warmed up"):
                 app.warm_up()
             with progress.step("starting the simulator", "simulator listening"):
@@ -377,44 +353,29 @@ def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
                 hal.connect()
             exe = Executive(hal, plan.exe_cfg)
             app.bind(exe)
-            refused = engage(app, hal)
+            refused = engage(app)
             if refused is None:
                 gc.collect()
                 gc.freeze()  # start-up objects out of the collector's way during the flight
-                sig.attach(exe.stop)
+                sig.attach(exe.stop)  # a simulation: the first signal stops, in the air too
                 progress.say(f"flying '{plan.mission.name}' for {plan.duration:.0f} s "
                              f"({'real time' if a.realtime else 'lockstep'}); Ctrl-C stops")
                 flight_wall0 = time.monotonic()
                 watch = FlightWatch(progress, hal.time_s, plan.duration, exe.stop,
-                                    a.progress, proc, lambda: final_mode(app))
+                                    a.progress, proc, lambda: app.mode_name)
                 with watch:
                     stats = exe.run(duration_s=plan.duration, stats_json=plan.stats_path)
                 sig.detach()
             else:
                 progress.say(f"arm refused: {refused}")
-        except Interrupted as exc:
-            if flight_wall0 is None:
-                error = (128 + exc.signum, f"stopped by {exc} before the flight started; "
-                         "nothing was flown")
-        except Unavailable as exc:
-            error = (EXIT_UNAVAILABLE, str(exc))
-        except HalError as exc:
-            error = (EXIT_UNAVAILABLE, f"{exc} (did the simulator start? its messages are "
-                     "above)")
-        except ConfigError as exc:
-            error = (EXIT_USAGE, str(exc))
+        except (Interrupted, Unavailable, HalError, ConfigError) as exc:
+            error = start_error(exc, flight_wall0 is not None,
+                                " (did the simulator start? its messages are above)")
         finally:
             flight_wall = time.monotonic() - flight_wall0 if flight_wall0 is not None else 0.0
-            faulted = (bool(getattr(hal, "faulted", hal.in_failsafe
-                                    and hal.failsafe_reason != "disarmed")),
-                       hal.failsafe_reason) if hal is not None else (False, None)
             try:
-                close = getattr(app, "close", None)
-                if callable(close):
-                    close()  # flushes and closes the flight log
+                closed = close_flight(app, hal)  # outputs to failsafe, as on any stop
             finally:
-                if hal is not None:
-                    hal.close()  # outputs to failsafe on the way out, as on any stop
                 sim_rc = _stop_server(proc)
                 if affinity is not None:
                     os.sched_setaffinity(0, affinity)
@@ -426,77 +387,45 @@ def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
     if error is not None:
         print(f"{NAME}: {error[1]}", file=sys.stderr)
         return error[0]
-    if flight_wall0 is None and refused is None:
-        return EXIT_FLIGHT  # pragma: no cover - every early exit sets error
-    stopped_by = sig.name
-    if stopped_by is None and watch is not None and watch.sim_exit is not None:
-        stopped_by = "simulator exited"
+    sim_exited = watch is not None and watch.sim_exit is not None
+    stopped_by = sig.name or ("simulator exited" if sim_exited else None)
     if stats is None and flight_wall0 is not None:
-        stats = exe.stats() if exe is not None else {}
-    summary = _summary(a, plan, app, hal, stats or {}, faulted, stopped_by, refused,
-                       cpus, rt_error, qos_fd, wall0, flight_wall0, flight_wall, sim_rc,
-                       progress)
-    text = dumps(summary)
-    (plan.out / "summary.json").write_text(text + "\n")
-    print(text)
-    if stopped_by is not None and sig.exit_code is not None:
-        progress.say(f"stopped by {stopped_by}; summary and log written to {plan.out}")
-        return sig.exit_code
-    if stopped_by == "simulator exited":
-        return EXIT_UNAVAILABLE
-    if refused is not None or summary["failsafe_during_flight"]:
-        return EXIT_FLIGHT
-    return EXIT_OK
+        stats = exe.stats()
+    summary, log_error = _summary(a, plan, app, hal, stats or {}, closed, stopped_by, refused,
+                                  cpus, rt_error, qos_fd, wall0, flight_wall0, flight_wall,
+                                  sim_rc, progress)
+    write_summary(plan.out, summary)
+    return exit_status(sig, summary, log_error, progress, plan.out,
+                       sim_exited=stopped_by == "simulator exited")
 
 
-def _summary(a: Any, plan: Plan, app: Any, hal: Any, stats: dict, faulted: tuple,
+def _summary(a: Any, plan: Plan, app: Any, hal: Any, stats: dict, closed: Any,
              stopped_by: str | None, refused: str | None, cpus: Any, rt_error: str | None,
              qos_fd: Any, wall0: float, flight_wall0: float | None, flight_wall: float,
-             sim_rc: int | None, progress: Progress) -> dict[str, Any]:
-    log = telemetry_arrays(app, plan.log_dir)
-    np.savez_compressed(plan.out / "flight_log.npz", **log)
-    summary = flight_summary(app, log)
+             sim_rc: int | None, progress: Progress) -> tuple[dict[str, Any], str | None]:
+    summary, log, log_error = flight_summary(app, plan.log_dir)
+    summary.update(launcher_fields(app, plan, closed, stopped_by=stopped_by, refused=refused,
+                                   wall0=wall0, run_wall0=flight_wall0))
     lockstep = not a.realtime
-    sim_time = stats.get("sim_time_s", 0.0)
-    loop_wall = stats.get("wall_time_s", flight_wall)
+    exe = {**executive_fields(stats, lockstep, flight_wall),
+           "sim_time_s": stats.get("sim_time_s", 0.0)}
     summary.update({
-        "mission": app.mission.name, "mission_file": app.mission.source, "arch": app.arch,
         "sitl_mode": "lockstep" if lockstep else "realtime",
-        "final_mode": final_mode(app),
-        "stopped_by": stopped_by,
-        "arm_refused": refused,
-        "wall_time_s": time.monotonic() - wall0,
-        "startup_wall_s": (flight_wall0 - wall0) if flight_wall0 is not None else None,
-        "realtime_factor": sim_time / loop_wall if loop_wall > 0 else None,
-        "executive": {
-            "ticks": stats.get("ticks", 0),
-            "slips": stats.get("slips", 0),
-            "sim_time_s": sim_time,
-            "loop_wall_s": loop_wall,
-            "jitter_us": None if lockstep else stats.get("jitter_us"),
-            "jitter_note": JITTER_NOTES[lockstep],
-        },
+        "realtime_factor": (exe["sim_time_s"] / exe["loop_wall_s"] if exe["loop_wall_s"] > 0
+                            else None),
+        "executive": exe,
         "hal": {"exchanges": hal.exchanges, "exchange_s": hal.exchange_s,
                 "resends": hal.resends, "link_losses": hal.link_losses},
         "simulator_exit_code": sim_rc,
-        "files": {"flight_log": plan.log_dir.name + "/", "telemetry": "flight_log.npz",
-                  "executive_stats": str(plan.stats_path)},
         "cpus": cpus,
         "rt_priority": a.rt_priority if not rt_error else 0,
         "cpu_dma_latency_us": a.cpu_dma_latency if qos_fd is not None else None,
-        "failsafe_during_flight": faulted[0],
-        "failsafe_reason": faulted[1] if faulted[0] else None,
     })
-    vehicle = getattr(app, "vehicle_summary", None)
-    if callable(vehicle):
-        v = vehicle()
-        summary["vehicle"] = v
-        if v["commander"]["failsafe"] != "none" and not faulted[0]:
-            # a failsafe action of the commander (nav lost, task fault) is one too
-            summary["failsafe_during_flight"] = True
-            summary["failsafe_reason"] = (f"{v['commander']['failsafe']}: "
-                                          f"{v['commander']['failsafe_reason']}")
-    if not a.no_plots and log["t"].size > 1:
+    if a.no_plots:
+        summary["plots"] = "not drawn (--no-plots)"
+    elif log is None or log["t"].size < 2:
+        summary["plots"] = "not drawn: no flight log to draw from"
+    else:
         try:
             from flightsw.plots import plot_flight
 
@@ -505,6 +434,4 @@ def _summary(a: Any, plan: Plan, app: Any, hal: Any, stats: dict, faulted: tuple
                                                title=f"SITL: {app.mission.name}")
         except ImportError:
             summary["plots"] = "matplotlib not installed (pip install '.[plot]')"
-    summary, bad = clean_json(summary)
-    summary["nonfinite_fields"] = bad  # null above because the value was inf or NaN
-    return summary
+    return finish_summary(summary, app), log_error

@@ -8,4 +8,3 @@ weights: ours                  # config/control/lq.yaml
 schedule:                      # gain-schedule grid (alt, Mach) around the mission envelope
   alt_m: [4000, 5000, 6000]
   mach: [0.40, 0.45, 0.50]
-telemetry_log_hz: 20.0

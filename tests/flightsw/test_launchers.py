@@ -174,7 +174,7 @@ GOOD = "hal: sitl\nschedule:\n  alt_m: [4000, 5000, 6000]\n  mach: [0.40, 0.45, 
     (GOOD.replace("[0.40, 0.45, 0.50]", "[0.4, 2.0]"), "schedule.mach",
      "outside the flight envelope"),
     (GOOD.replace("[0.40, 0.45, 0.50]", "[0.5, 0.4]"), "schedule.mach", "must be increasing"),
-    (GOOD + "telemetry_log_hz: -1\n", "telemetry_log_hz", "must be > 0"),
+    (GOOD + "telemetry_log_hz: 20\n", "telemetry_log_hz", "unknown key"),  # read by nothing
     (GOOD + "weights: nosuch\n", "sets.nosuch", "no such weight set"),
     (GOOD + "airframe: nosuch\n", "<file>", "no such airframe config"),
 ])
@@ -239,11 +239,75 @@ def test_run_without_a_built_schedule_says_how_to_build_it(tmp_path, capsys, not
     assert str(missing) in line and "python -m flightsw schedule build --config sitl" in line
 
 
-def test_run_port_only_for_sitl(tmp_path, capsys, nothing_starts, monkeypatch):
-    monkeypatch.setattr(run_app, "_load_schedule", lambda a, cfg: (None, None))
+def test_run_port_only_for_sitl(tmp_path, capsys, nothing_starts):
     path = _flight_cfg(tmp_path, GOOD.replace("hal: sitl", "hal: hardware"))
     assert run_app.main(["--config", path, "--port", "14560"]) == 2
     assert "--port is for hal: sitl" in _one_line(capsys.readouterr().err)
+
+
+def test_run_on_hardware_refuses_duration(tmp_path, capsys, nothing_starts):
+    path = _flight_cfg(tmp_path, GOOD.replace("hal: sitl", "hal: hardware"))
+    assert run_app.main(["--config", path, "--duration", "60"]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line == (f"flightsw run: --duration is not for hal: hardware ({path}): the onboard "
+                    "flight software runs until stopped")
+
+
+# ------------------------------------------- vehicle and flight-log configs first
+
+VEHICLE_TYPOS = [
+    ("stale_s: 0.025", "stale_ss: 0.025", "navgate.stale_ss", "unknown key"),
+    ("nav_max_age_s: 0.1", "nav_max_agee_s: 0.1", "prearm.nav_max_agee_s", "unknown key"),
+    ("min_height_m: 5.0", "min_hieght_m: 5.0", "commander.in_air.min_hieght_m", "unknown key"),
+    ("max_unmet_fraction: 0.2", "max_unmet_fraction: 2.0", "health.max_unmet_fraction",
+     "must be <= 1"),
+]
+
+
+@pytest.mark.parametrize("old, new, key, what", VEHICLE_TYPOS)
+def test_vehicle_config_typo_is_named_before_anything_starts(tmp_path, capsys, monkeypatch,
+                                                             nothing_starts, old, new, key,
+                                                             what):
+    text = (REPO / "config/vehicle.yaml").read_text()
+    assert text.count(old) == 1, old
+    broken = tmp_path / "vehicle.yaml"
+    broken.write_text(text.replace(old, new))
+    monkeypatch.setattr(launch, "VEHICLE_CONFIG", broken)
+    for main in (sitl.main, run_app.main):
+        assert main(["--config", "sitl", "--out", str(tmp_path / "out")]) == 2
+        line = _one_line(capsys.readouterr().err)
+        assert line.startswith(f"flightsw {'sitl' if main is sitl.main else 'run'}: {broken}: "
+                               f"key '{key}': {what}"), line
+
+
+def test_flightlog_config_is_checked_against_the_executive_rate(tmp_path, capsys, monkeypatch,
+                                                                nothing_starts):
+    # 100 Hz records drained at 10 Hz need two drain periods of ring: 20 records
+    text = (REPO / "config/flightlog.yaml").read_text()
+    assert "ring_capacity: 512" in text and "drain_rate_hz: 10.0" in text
+    from flightsw.executive import load_executive_config
+
+    assert load_executive_config().base_rate_hz == 100.0
+    broken = tmp_path / "flightlog.yaml"
+    broken.write_text(text.replace("ring_capacity: 512", "ring_capacity: 19"))
+    monkeypatch.setattr(launch, "FLIGHTLOG_CONFIG", broken)
+    for main in (sitl.main, run_app.main):
+        assert main(["--config", "sitl", "--out", str(tmp_path / "out")]) == 2
+        line = _one_line(capsys.readouterr().err)
+        assert f"{broken}: key 'ring_capacity'" in line and "got 19" in line
+    broken.write_text(text.replace("ring_capacity: 512", "ring_capacity: 20"))
+    plan = sitl.Plan(sitl.build_parser().parse_args(["--out", str(tmp_path / "out")]))
+    assert plan.flightlog_cfg.ring_capacity == 20
+
+
+def test_flight_log_folder_is_the_flightlog_configs(tmp_path, monkeypatch):
+    text = (REPO / "config/flightlog.yaml").read_text()
+    assert "subdir: log " in text
+    moved = tmp_path / "flightlog.yaml"
+    moved.write_text(text.replace("subdir: log ", "subdir: records "))
+    monkeypatch.setattr(launch, "FLIGHTLOG_CONFIG", moved)
+    plan = sitl.Plan(sitl.build_parser().parse_args(["--out", str(tmp_path / "out")]))
+    assert plan.log_dir == tmp_path / "out" / "records"
 
 
 # -------------------------------------------------------------------- helpers
@@ -287,6 +351,87 @@ def test_stop_signals():
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(1)
     assert signal.getsignal(signal.SIGTERM) is old
+
+
+@pytest.mark.parametrize("in_air, now, warned_at, want", [
+    (False, 10.0, None, launch.STOP),   # on the ground or disarmed: the first signal stops
+    (False, 10.0, 8.0, launch.STOP),
+    (True, 10.0, None, launch.WARN),    # in the air: the first one only warns
+    (True, 10.0, 7.0, launch.FORCE),    # a second within the 5 s window forces the stop
+    (True, 10.0, 5.0, launch.FORCE),    # the window's end still counts
+    (True, 10.0, 4.9, launch.WARN),     # too late: a new warning, a new window
+])
+def test_stop_decision(in_air, now, warned_at, want):
+    assert launch.stop_decision(in_air, now, warned_at, 5.0) == want
+
+
+def test_airborne_is_armed_and_in_the_air():
+    from types import SimpleNamespace
+
+    from flightsw.commander import InAirConfig
+    from src_common.state import N_NAV, NAV_ALT, NAV_VT
+
+    cfg = InAirConfig(min_airspeed_m_s=15.0, min_height_m=5.0, ground_altitude_m=100.0)
+
+    def app(armed, vt, alt):
+        nav = np.zeros(N_NAV)
+        nav[NAV_VT], nav[NAV_ALT] = vt, alt
+        return SimpleNamespace(commander=SimpleNamespace(armed=armed), nav=nav)
+
+    assert launch.airborne(app(True, 140.0, 5000.0), cfg)
+    assert launch.airborne(app(True, 20.0, 100.0), cfg)    # rolling faster than 15 m/s
+    assert launch.airborne(app(True, 0.0, 106.0), cfg)     # 6 m above the ground
+    assert not launch.airborne(app(True, 10.0, 104.0), cfg)  # on the ground: 4 m, 10 m/s
+    assert not launch.airborne(app(False, 140.0, 5000.0), cfg)  # disarmed
+    assert launch.airborne(app(True, math.nan, 104.0), cfg)  # unknown nav: in the air
+
+
+def test_stop_signals_in_the_air_warn_then_force(capsys):
+    now = [100.0]
+    flying = [True]
+    stopped = []
+    said = []
+    with launch.StopSignals(clock=lambda: now[0]) as sig:
+        sig.attach(lambda: stopped.append(now[0]), in_air=lambda: flying[0], say=said.append,
+                   window_s=5.0)
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.01)
+        assert stopped == [] and sig.name is None  # still flying
+        assert said == ["in the air: still flying; send the signal again within 5 s to force "
+                        "the stop (outputs to failsafe)"]
+        now[0] = 106.0  # after the window: warns again
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.01)
+        assert stopped == [] and len(said) == 2
+        now[0] = 109.0  # within 5 s of that warning: forced
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.01)
+        assert stopped == [109.0] and sig.name == "SIGINT" and sig.exit_code == 130
+    with launch.StopSignals(clock=lambda: now[0]) as sig:
+        flying[0] = False  # on the ground: the first signal stops
+        sig.attach(lambda: stopped.append("ground"), in_air=lambda: flying[0], say=said.append)
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.01)
+        assert stopped[-1] == "ground" and sig.exit_code == 143 and len(said) == 2
+
+
+def test_a_damaged_flight_log_is_an_error_not_an_empty_flight(tmp_path):
+    from types import SimpleNamespace
+
+    from flightsw.flightlog.writer import FlightLogWriter
+    from flightsw.record import RECORD_DTYPE
+
+    empty = tmp_path / "empty"
+    FlightLogWriter(empty, RECORD_DTYPE).close()  # the arm was refused: nothing flew
+    figures, log, error = launch.flight_summary(SimpleNamespace(), empty)
+    assert error is None and log["t"].size == 0
+    assert figures == {"duration_s": 0.0, "flight_figures": "no telemetry was logged"}
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "flight-0001.srclog").write_bytes(b"GIF89a" + bytes(200))
+    figures, log, error = launch.flight_summary(SimpleNamespace(), bad)
+    assert log is None and "not a flight log (bad magic)" in error
+    assert figures == {"flight_figures": f"the flight log cannot be read: {error}"}
 
 
 def test_flight_watch_stops_the_flight_when_the_simulator_exits(capsys):
@@ -390,10 +535,10 @@ def _all_values(obj, key):
 def test_short_lockstep_flight_summary(tmp_path, capfd, monkeypatch):
     real = sitl.flight_summary
 
-    def with_a_diverged_figure(app, log):
-        s = real(app, log)
-        s["max_alt_error_m"] = math.inf  # as a diverged flight gives
-        return s
+    def with_a_diverged_figure(app, log_dir):
+        figures, log, error = real(app, log_dir)
+        figures["max_alt_error_m"] = math.inf  # as a diverged flight gives
+        return figures, log, error
 
     monkeypatch.setattr(sitl, "flight_summary", with_a_diverged_figure)
     out = tmp_path / "out"
@@ -413,11 +558,24 @@ def test_short_lockstep_flight_summary(tmp_path, capfd, monkeypatch):
     assert s["realtime_factor"] == pytest.approx(exe["sim_time_s"] / exe["loop_wall_s"])
     assert s["startup_wall_s"] + exe["loop_wall_s"] <= s["wall_time_s"]
     assert s["stopped_by"] is None and s["failsafe_during_flight"] is False
-    assert s["sitl_mode"] == "lockstep" and "final_mode" in s
+    assert s["sitl_mode"] == "lockstep" and s["final_mode"] == "mission"
+    assert s["ended_in_air"] is True  # SITL ends the simulation in the air
+    assert s["plots"] == "not drawn (--no-plots)"
     stats = _strict((out / "executive_stats.json").read_text())
     assert stats["failsafe"] is False  # a normal end is not a fault
-    with np.load(out / "flight_log.npz") as z:
-        assert z["t"].size >= 0.9 * 3.0 * 20
+    # the flight log is the record: nothing else is written beside it
+    assert sorted(p.name for p in out.iterdir()) == ["executive_stats.json", "log",
+                                                     "summary.json"]
+    assert s["files"] == {"flight_log": "log/", "executive_stats": str(out /
+                                                                       "executive_stats.json")}
+    # duration_s: the HAL time the 300 records span, 299 periods of 10 ms, as the log
+    # command has it
+    from flightsw.flightlog.cli import main as log_main
+
+    assert log_main([str(out), "--json"]) == 0
+    listed = _strict(capfd.readouterr().out)
+    assert listed["records"] == 300
+    assert s["duration_s"] == pytest.approx(2.99, abs=1e-9) == listed["duration_s"]
 
 
 def _sitl_process(out, *extra):
@@ -519,7 +677,8 @@ def test_simulator_that_does_not_start_is_one_line(tmp_path, capsys, monkeypatch
 def designed_schedule(monkeypatch):
     """flightsw run with the schedule designed (cached) here instead of a built file:
     the file's own checks are the schedule command's tests."""
-    monkeypatch.setattr(run_app, "_load_schedule", lambda a, cfg: (None, None))
+    monkeypatch.setattr(run_app, "_load_schedule",
+                        lambda a: (Path("designed in this test"), None))
 
 
 @SLOW
@@ -565,3 +724,65 @@ def test_run_flies_for_its_duration_and_writes_summary_and_log(tmp_path, capsys,
     from flightsw.flightlog.reader import read_log
 
     assert read_log(out).records.shape[0] == s["executive"]["ticks"]
+
+
+@SLOW
+def test_run_onboard_first_signal_in_the_air_flies_on_the_second_forces(
+        tmp_path, capsys, monkeypatch, designed_schedule):
+    """The onboard binding's stop, end to end: flown on SITL as if it were the hardware."""
+    import threading
+
+    from flightsw.vehicle import FlightApp
+
+    monkeypatch.setattr(run_app, "ONBOARD_BINDINGS", ("hardware", "sitl"))
+    apps = []
+    real_engage = FlightApp.engage
+
+    def engage(self):
+        apps.append(self)
+        return real_engage(self)
+
+    monkeypatch.setattr(FlightApp, "engage", engage)
+    sent = []
+
+    def pilot():
+        def wait_hal_time(t, timeout=120.0):
+            t_end = time.monotonic() + timeout
+            while time.monotonic() < t_end:
+                if apps and apps[0].hal.time_s() > t:
+                    return apps[0].hal.time_s()
+                time.sleep(0.002)
+            raise AssertionError(f"HAL time {t} s not reached")
+
+        sent.append(wait_hal_time(1.0))
+        os.kill(os.getpid(), signal.SIGINT)  # in the air: warns, flies on
+        sent.append(wait_hal_time(sent[0] + 2.0))
+        os.kill(os.getpid(), signal.SIGINT)  # within the window: forced
+
+    srv = _serve("--port", "0", "--lockstep", "--idle-exit", "30")
+    try:
+        port = int(srv.stdout.readline().split()[1].rsplit(":", 1)[1])
+        out = tmp_path / "run"
+        th = threading.Thread(target=pilot, daemon=True)
+        th.start()
+        rc = run_app.main(["--config", "sitl", "--port", str(port), "--out", str(out),
+                           "--progress", "0"])
+        th.join(timeout=10)
+    finally:
+        srv.terminate()
+        srv.communicate(timeout=30)
+    err = capsys.readouterr().err
+    assert rc == 130, err
+    assert err.count("flightsw run: in the air: still flying; send the signal again within "
+                     f"{launch.FORCE_STOP_WINDOW_S:g} s to force the stop (outputs to "
+                     "failsafe)") == 1
+    assert "Traceback" not in err
+    s = _strict((out / "summary.json").read_text())
+    assert s["stopped_by"] == "SIGINT" and s["ended_in_air"] is True
+    assert s["final_mode"] == "mission"
+    from flightsw.flightlog.reader import read_log
+
+    r = read_log(out).records
+    # flown on, armed, after the first signal, until the second one
+    after = r["t"] > sent[0] + 0.5
+    assert r["t"][-1] >= sent[1] - 0.02 and np.all(r["armed"][after] == 1)
