@@ -30,11 +30,14 @@ from pathlib import Path
 import numpy as np
 
 from flightsw.control import artifact as art
+from flightsw.launch import EXIT_USAGE, Parser, command_name
+
+NAME = "flightsw schedule"
 
 
 def _err(msg: str) -> int:
-    print(f"schedule: {msg}", file=sys.stderr)
-    return 2
+    print(f"{NAME}: {msg}", file=sys.stderr)
+    return EXIT_USAGE
 
 
 def _grid_text(alts, machs) -> str:
@@ -50,7 +53,7 @@ def _build(a: argparse.Namespace) -> int:
     spec = art.flight_schedule_spec(a.config)
     out = Path(a.out) if a.out else art.default_schedule_path(a.config)
     n = len(spec.alts) * len(spec.machs)
-    print(f"schedule build: flight config {a.config}: airframe {spec.airframe}, arch {spec.arch}, "
+    print(f"{NAME} build: flight config {a.config}: airframe {spec.airframe}, arch {spec.arch}, "
           f"weights {spec.weights}, actuators {spec.actuators}, dt {spec.dt:g} s, "
           f"{_grid_text(spec.alts, spec.machs)}", file=sys.stderr)
     t0 = time.monotonic()
@@ -68,7 +71,7 @@ def _build(a: argparse.Namespace) -> int:
     try:
         sched, prov = art.build_artifact(spec, out, built_at=stamp, progress=progress)
     except KeyboardInterrupt:
-        print(f"schedule: interrupted; {out} not written", file=sys.stderr)
+        print(f"{NAME}: interrupted; {out} not written", file=sys.stderr)
         return 130
     worst = float(np.max(sched.max_cl_real))
     stable = worst < 0
@@ -77,7 +80,7 @@ def _build(a: argparse.Namespace) -> int:
           f"{time.monotonic() - t0:.1f} s")
     if not stable:
         bad = int(np.sum(sched.max_cl_real >= 0))
-        print(f"schedule: {out}: {bad} of {n} design points are closed-loop unstable; "
+        print(f"{NAME}: {out}: {bad} of {n} design points are closed-loop unstable; "
               f"the pre-arm check refuses them", file=sys.stderr)
         return 1
     return 0
@@ -160,10 +163,10 @@ def _check(a: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m flightsw schedule ...``; returns the exit code."""
-    ap = argparse.ArgumentParser(
-        prog="python -m flightsw schedule",
+    ap = Parser(
+        prog=f"{command_name()} schedule",
         description="Build, show and check the gain-schedule file the flight software flies.",
-        epilog="Exit codes: 0 done or fresh; 1 stale or mismatched (check) or an unstable "
+        epilog="exit codes: 0 done or fresh; 1 stale or mismatched (check) or an unstable "
                "design point (build); 2 a usage or config error. See docs/schedule.md.")
     sub = ap.add_subparsers(dest="cmd", required=True, metavar="{build,show,check}")
     b = sub.add_parser("build", help="design the schedule for a flight config and write it",

@@ -7,7 +7,6 @@ prints it as JSON, ``--csv`` writes one row per record with named columns
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -18,6 +17,9 @@ import numpy as np
 
 from flightsw.flightlog.format import FlightLogError
 from flightsw.flightlog.reader import FlightLog, read_log
+from flightsw.launch import EXIT_USAGE, Parser, command_name
+
+NAME = "flightsw log"
 
 MAX_GAPS_LISTED = 20
 
@@ -145,10 +147,12 @@ def _print_human(s: dict[str, Any]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="python -m flightsw log",
+    ap = Parser(
+        prog=f"{command_name()} log",
         description="Summarise a flight log (a .srclog file, or a run's folder: its "
-                    "*.srclog files, or those in its log/ folder), or export it as CSV.")
+                    "*.srclog files, or those in its log/ folder), or export it as CSV.",
+        epilog="exit codes: 0 done; 2 a bad argument, or a file that is not a readable "
+               "flight log (named, with the byte offset of the damage).")
     ap.add_argument("path", help="flight log file, or a folder holding one")
     ap.add_argument("--json", action="store_true", help="print the summary as JSON")
     ap.add_argument("--csv", metavar="OUT.csv", help="write every record as a CSV row")
@@ -164,11 +168,11 @@ def main(argv: list[str] | None = None) -> int:
             s["csv"] = str(a.csv)
             s["csv_rows"] = write_csv(log, a.csv)
     except FlightLogError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        print(f"{NAME}: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     except OSError as exc:
-        print(f"error: {exc.filename or a.csv}: {exc.strerror}", file=sys.stderr)
-        return 2
+        print(f"{NAME}: {exc.filename or a.csv}: {exc.strerror}", file=sys.stderr)
+        return EXIT_USAGE
     if a.json:
         print(json.dumps(s, indent=2, allow_nan=False))
     else:

@@ -97,6 +97,51 @@ def test_sim_help_is_plain_text():
         assert "python -m sim serve" in p.stdout
 
 
+@pytest.mark.parametrize("argv, usage", [
+    (["schedule", "--help"], "usage: python -m flightsw schedule"),
+    (["schedule", "build", "--help"], "usage: python -m flightsw schedule build"),
+    (["log", "--help"], "usage: python -m flightsw log"),
+])
+def test_schedule_and_log_help_name_the_command_as_typed(argv, usage, capsys, monkeypatch):
+    for argv0, cmd in (("-m", "python -m flightsw"), ("/usr/bin/src-flightsw", "src-flightsw")):
+        monkeypatch.setattr(sys, "argv", [argv0])
+        try:
+            cli.main(argv)
+        except SystemExit as e:
+            assert e.code == 0
+        out = capsys.readouterr().out
+        assert out.startswith(usage.replace("python -m flightsw", cmd)), out
+
+
+@pytest.mark.parametrize("argv, line", [
+    (["schedule", "bogus"], "python -m flightsw schedule: argument {build,show,check}: invalid "
+     "choice: 'bogus' (choose from 'build', 'show', 'check') (see python -m flightsw "
+     "schedule --help)"),
+    (["schedule", "show"], "python -m flightsw schedule show: the following arguments are "
+     "required: FILE (see python -m flightsw schedule show --help)"),
+    (["log"], "python -m flightsw log: the following arguments are required: path (see "
+     "python -m flightsw log --help)"),
+    (["log", "x.srclog", "--bogus"], "python -m flightsw log: unrecognized arguments: --bogus "
+     "(see python -m flightsw log --help)"),
+])
+def test_schedule_and_log_argument_errors_are_one_line(argv, line, capsys):
+    try:
+        rc = cli.main(argv)
+    except SystemExit as e:
+        rc = e.code
+    assert rc == 2
+    assert _one_line(capsys.readouterr().err) == line
+
+
+def test_schedule_and_log_errors_name_the_command(tmp_path, capsys):
+    none = tmp_path / "none"
+    assert cli.main(["log", str(none)]) == 2
+    assert _one_line(capsys.readouterr().err) == f"flightsw log: {none}: no such file or directory"
+    assert cli.main(["schedule", "show", str(none)]) == 2
+    assert _one_line(capsys.readouterr().err).startswith(
+        f"flightsw schedule: {none}: no such gain-schedule file; build it with: ")
+
+
 def test_unknown_command_is_one_line(capsys):
     assert cli.main(["fly"]) == 2
     line = _one_line(capsys.readouterr().err)
