@@ -285,8 +285,6 @@ def load_vehicle_configs(path: str | Path | None = None) -> VehicleConfigs:
     from flightsw.navgate import load_navgate_config
     from flightsw.prearm import load_prearm_config
 
-    if path is not None:
-        read_yaml(path)  # a binary file is named as such
     return VehicleConfigs(load_commander_config(path), load_prearm_config(path),
                           load_navgate_config(path), load_health_config(path))
 
@@ -311,6 +309,7 @@ class FlightPlan:
     """
 
     def __init__(self, a: Any):
+        from flightsw.commander import default_vehicle_config
         from flightsw.executive import load_executive_config
         from flightsw.flightlog.config import load_flightlog_config
         from flightsw.navgate import load_envelope
@@ -319,8 +318,7 @@ class FlightPlan:
             raise UsageError(f"--progress {a.progress}: expected a finite number of "
                              "seconds >= 0")
         self.check_arguments(a)
-        if VEHICLE_CONFIG is not None:
-            read_yaml(VEHICLE_CONFIG)
+        read_yaml(VEHICLE_CONFIG or default_vehicle_config())  # a binary file named as such
         envelope = load_envelope(VEHICLE_CONFIG)
         self.cfg = load_flight_config(a.config, envelope)
         self.binding = self.cfg.str("hal", "sitl", choices=("sitl", "hardware"))
