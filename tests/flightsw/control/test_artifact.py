@@ -334,7 +334,7 @@ def test_cli_user_errors_are_one_line_exit_2(tmp_path, capsys):
     bad.write_text("arch: nosuch\nschedule: {alt_m: [5000], mach: [0.45]}\n")
     assert schedule_cli.main(["build", "--config", str(bad)]) == 2
     err = capsys.readouterr().err.strip()
-    assert err == (f"schedule: {bad}: key 'arch': expected one of "
+    assert err == (f"flightsw schedule: {bad}: key 'arch': expected one of "
                    f"('thesis-force', 'thesis-pinv', 'lq-alloc'), got 'nosuch'")
     bad.write_text("schedule: {alt_m: [6000, 5000], mach: [0.45]}\n")
     assert schedule_cli.main(["build", "--config", str(bad)]) == 2
