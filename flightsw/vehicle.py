@@ -308,18 +308,25 @@ class FlightApp:
             self._enter(t, mode, active)
 
     def _enter(self, t: float, mode: Mode, active: bool) -> None:
-        """Re-anchor on a mode change (between ticks, off the per-tick path)."""
+        """Re-anchor on a mode change (between ticks, off the per-tick path).
+
+        Guidance has one clock (:meth:`_clock`). Entering ``mission`` flies the
+        loaded mission from now, ``hold`` holds from here; from standby the
+        chain is reset onto the measured actuator state and guidance captures
+        the aircraft's state, else it carries on from the current reference.
+        """
         hal = self.hal
-        if active and not self._active:
-            # engagement: the chain starts from the measured actuator state
+        clock = self._clock(t)
+        engage = active and not self._active
+        if engage:
             self.chain.reset(np.asarray(self.nav[NAV_ACT], float))
+        nav = self.nav if engage else None
         if mode == Mode.MISSION:
-            self.mission_t0 = self._clock(t)
+            self.mission_t0 = clock
             self._mission_done_sent = False
-        elif mode == Mode.HOLD and self._active:
-            enter_hold = getattr(self.chain, "enter_hold", None)
-            if enter_hold is not None:
-                enter_hold(self._clock(t), self.nav)
+            self.chain.start_mission(clock, nav)
+        elif mode == Mode.HOLD:
+            self.chain.enter_hold(clock, nav)
         self._active = active
         if mode == Mode.STANDBY:
             hal.disarm()
@@ -329,13 +336,12 @@ class FlightApp:
     def guidance_task(self, t: float) -> None:
         if not self._active:
             return
-        tm = self._clock(t) - self.mission_t0
-        self.t_mission = tm
-        self.chain.guide(tm)
+        clock = self._clock(t)
+        self.t_mission = clock - self.mission_t0
+        self.chain.guide(clock)
         if (self._status.mode == Mode.MISSION and not self._mission_done_sent
-                and tm >= self.mission.duration_s):
-            # the last leg is over: hold from here (the mission's last segment
-            # is level flight at its end, so the reference does not jump)
+                and self.chain.mission_done(clock)):
+            # the last leg is over: hold from here
             self._mission_done_sent = True
             self.commander.mission_finished(t)
 

@@ -160,3 +160,29 @@ def test_a_low_rate_task_fault_is_reported_not_a_failsafe():
     assert exe.tasks["telemetry"].errors == 1 and exe.tasks["telemetry"].restarts == 1
     assert any(e.name == "task_fault" and e.set for e in app.health.events)
     assert app.mode == Mode.MISSION and app.commander.state.failsafe == 0
+
+
+@pytest.mark.parametrize("on_arm", [Mode.MISSION, Mode.HOLD])
+def test_arming_into_hold_holds_and_into_mission_flies_it(on_arm):
+    import dataclasses
+
+    from flightsw.commander import Commander, load_commander_config
+
+    app, exe, hal, sim = _vehicle(mission_s=2.0)
+    # the mission: 2 s level, then a 10 m/s descent of 200 m
+    p = resolve_config("thesis_hold", "missions")
+    data = load_yaml(p)
+    data["legs"] = [{"type": "hold", "duration_s": 2.0},
+                    {"type": "descent", "rate_m_s": 10.0, "by_m": 200.0}]
+    app.mission = Mission.from_dict(data, p)
+    app.chain.guidance.set_mission(app.mission)
+    app.commander = Commander(dataclasses.replace(load_commander_config(), on_arm=on_arm))
+    assert app.engage().accepted
+    exe.run(duration_s=45.0)
+    alt = sim.nav[NAV_ALT]
+    if on_arm == Mode.HOLD:
+        # held where it was armed: the mission's descent is not flown
+        assert app.mode == Mode.HOLD and abs(alt - 5000.0) < 1.0
+    else:
+        assert app.mode == Mode.HOLD  # the mission ended, then hold
+        assert abs(alt - 4800.0) < 2.0
