@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from flightsw.commander import Commander, FailsafeAction, Mode, load_commander_config
+from flightsw.guidance import FF_LEG
 from flightsw.health import CHAIN_FAULT, HealthMonitor, UnmetCounter, collect_inputs
 from flightsw.navgate import NavGate, NavPhase
 from flightsw.prearm import load_prearm_config, run_prearm
@@ -137,6 +138,7 @@ class FlightApp:
         self.mission = load_mission(spec.mission)
         self._trim_ff = trim_feedforward_for(self.arch)
         self.chain = ControlChain(self.af, self.sched, self.mission, self._trim_ff)
+        self._guide_ff = self.chain.guidance.ff  # guidance's feed-forward, updated in place
         if spec.resolve:
             self.chain.enable_resolver(lockstep=bool(hal.lockstep))
         self.force_output = self.arch == "thesis-force"
@@ -388,6 +390,8 @@ class FlightApp:
         r["armed"] = self._status.armed
         r["saturated"] = ctrl.saturated
         r["nav_status"] = self.gate.status
+        # the mission leg guidance flies (-1: not flying the mission)
+        r["leg"] = self._guide_ff[FF_LEG] if self._status.mode == Mode.MISSION else -1
         r["health"] = self.health_word
         exe = self._exe
         if exe is not None:

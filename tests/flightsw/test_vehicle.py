@@ -77,6 +77,9 @@ def test_mission_end_enters_hold_and_keeps_flying(tmp_path):
     assert r["t_mission"][change[0]] == pytest.approx(5.0, abs=0.011)
     assert r["t"][-1] - r["t"][change[0]] > 60.0
     assert log.mode_names[Mode.HOLD] == "hold"
+    # the mission's one leg while flying it, none in hold
+    assert np.all(r["leg"][modes == Mode.MISSION] == 0)
+    assert np.all(r["leg"][modes == Mode.HOLD] == -1)
 
 
 def test_disarm_in_the_air_is_refused_and_forced_disarm_honoured():
