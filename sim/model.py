@@ -257,7 +257,7 @@ class Plant:
 
     @classmethod
     def from_name(cls, name_or_path: str | Path) -> Plant:
-        """Plant of an airframe config name or path (``sim.config.load_airframe``)."""
+        """Plant of an airframe config name or path (``src_common.config.load_airframe``)."""
         return cls(load_airframe(name_or_path))
 
     def _vec(self, v: Any, n: int, default: np.ndarray) -> np.ndarray:
@@ -325,7 +325,7 @@ class Simulator:
 
     Parameters
     ----------
-    airframe : Airframe, or a name/path for :func:`sim.config.load_airframe`.
+    airframe : Airframe, or a name/path for :func:`src_common.config.load_airframe`.
     dt : step, s.
     turbulence : ``'none'`` or a Dryden level understood by
         :class:`sim.turbulence.DrydenTurbulence` (e.g. ``'light'``, ``'moderate'``,

@@ -423,9 +423,9 @@ def load_wind(source: Section | str | Path) -> Wind:
     ----------
     source : Section or path
         The mapping holding the two (optional) sections, e.g. a scenario file's
-        root; a path is read with :func:`sim.config.load_yaml`. Missing sections
+        root; a path is read with :func:`src_common.config.load_yaml`. Missing sections
         or keys default to calm air; malformed values raise
-        :class:`sim.config.ConfigError` naming the file and key.
+        :class:`src_common.config.ConfigError` naming the file and key.
     """
     if not isinstance(source, Section):
         source = Section(load_yaml(source), source)

@@ -22,7 +22,7 @@ N_ENGINE_PARAMS = 6
 
 
 def engine_params(cfg: EngineConfig, rho_sl: float = RHO_SL) -> np.ndarray:
-    """Pack an :class:`~sim.config.EngineConfig` into the kernels' parameter array.
+    """Pack an :class:`~src_common.config.EngineConfig` into the kernels' parameter array.
 
     Parameters
     ----------

@@ -85,7 +85,7 @@ class AllocationConfig:
     ----------
     inputs : tuple of str
         Actuator names allocated, in column order of ``B`` (subset of
-        ``sim.state.ACT_NAMES``).
+        ``src_common.state.ACT_NAMES``).
     axes : tuple of str
         Virtual-control names, in row order of ``B``.
     pos_min, pos_max, rate : ndarray, shape (n,)

@@ -220,7 +220,7 @@ class Hal(ABC):
 
 
 def actuator_index(name: str) -> int:
-    """Index of an actuator by its :data:`sim.state.ACT_NAMES` name."""
+    """Index of an actuator by its :data:`src_common.state.ACT_NAMES` name."""
     return ACT_NAMES.index(name)
 
 

@@ -1,4 +1,4 @@
-"""Loaders for ``config/hal/*.yaml``; errors are :class:`sim.config.ConfigError`."""
+"""Loaders for ``config/hal/*.yaml``; errors are :class:`src_common.config.ConfigError`."""
 
 from __future__ import annotations
 

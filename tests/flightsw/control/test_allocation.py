@@ -17,7 +17,7 @@ from flightsw.control.allocation import (
     PseudoInverseAllocator,
     load_allocation_config,
 )
-from sim.config import ConfigError, load_airframe
+from src_common.config import ConfigError, load_airframe
 from tests.thesis_data import B513, B513_DEG
 
 DEG = math.pi / 180.0
@@ -80,7 +80,7 @@ def test_config_limits_match_airframe(cfg):
     (("inputs: [rudder,", "inputs: [aileron,"), "inputs"),
 ])
 def test_config_errors_name_the_key(tmp_path, patch, key):
-    from sim.config import config_dir
+    from src_common.config import config_dir
     text = (config_dir() / "control" / "allocation.yaml").read_text()
     assert patch[0] in text
     p = tmp_path / "bad.yaml"

@@ -15,7 +15,7 @@ import pytest
 from flightsw.control.lq import actuator_effectiveness, pinv_closed_loop, zoh
 from flightsw.control.schedule import design_point
 from flightsw.control.weights import load_weights
-from sim.config import load_airframe
+from src_common.config import load_airframe
 from tests.thesis_data import B513
 
 DT = 0.01

@@ -6,7 +6,7 @@ import pytest
 from flightsw.control.resolve import OnlineResolver
 from flightsw.control.schedule import design_point
 from flightsw.control.weights import load_weights
-from sim.config import load_airframe
+from src_common.config import load_airframe
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import pytest
 from flightsw.control.lq import actuator_design_model, zoh
 from flightsw.control.schedule import build_schedule, design_point
 from flightsw.control.weights import load_weights
-from sim.config import load_airframe
+from src_common.config import load_airframe
 
 DT = 0.01
 # The jet envelope where level trim leaves elevon margin: below about Mach 0.4
@@ -141,8 +141,8 @@ def test_flap_load_curve_is_datcoms_split_flap_table():
     # is taken about the c.g., the deck's about its reference point)
     from flightsw.control.schedule import FLAP_CURVE_DEG, flap_load_curve
     from sim.aero.buildup import default_table_path
-    from sim.config import load_airframe
     from sim.trim import trim
+    from src_common.config import load_airframe
 
     af = load_airframe("default")
     tr = trim(af, 4000.0, mach=0.4, flap=np.radians(5.0))

@@ -7,7 +7,7 @@ import dataclasses
 import pytest
 
 from flightsw.control.weights import load_weights
-from sim.config import ConfigError, config_dir
+from src_common.config import ConfigError, config_dir
 
 
 def test_unknown_allocation_variant_names_the_weight_set_key(tmp_path):
@@ -27,7 +27,7 @@ def test_allocation_inputs_the_controller_cannot_fill_are_a_config_error(monkeyp
     from flightsw.control.chain import ControlChain
     from flightsw.guidance import load_mission
     from flightsw.scenario import load_scenario, schedule_for
-    from sim.config import load_airframe
+    from src_common.config import load_airframe
 
     real = allocation.load_allocation_config
 
@@ -56,7 +56,7 @@ def test_anti_windup_is_per_channel():
     from flightsw.control.chain import ControlChain
     from flightsw.guidance import load_mission
     from flightsw.scenario import load_scenario, schedule_for
-    from sim.config import load_airframe
+    from src_common.config import load_airframe
 
     scn = load_scenario("hold")
     af = load_airframe(scn.airframe)
