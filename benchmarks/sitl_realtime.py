@@ -45,7 +45,7 @@ import tempfile
 import time
 from pathlib import Path
 
-CHAIN = ("nav_input", "guidance", "controller", "allocator", "actuator_output")
+CHAIN = ("nav_input", "commander", "guidance", "controller", "allocator", "actuator_output")
 
 
 def probe_machine(seconds: float) -> dict:
