@@ -593,7 +593,12 @@ class Guidance:
             track = self._air_track(xs, self._gs)
         else:
             track = float(self.ff[FF_TRACK])
-        self._fly(self.mission.anchored(xs[0], xs[1], track), float(t), "mission")
+        m, st = self.mission, self.mission.start
+        if not (abs(xs[0] - st["north_m"]) < 1e-9 and abs(xs[1] - st["east_m"]) < 1e-9
+                and abs(_wrap(track - st["heading_deg"] * DEG)) < 1e-12):
+            m = m.anchored(xs[0], xs[1], track)
+        # (at its start already, to rounding: the mission as loaded, bit for bit)
+        self._fly(m, float(t), "mission")
         self._capture(float(t), xs, self._gs)
 
     def enter_hold(self, t: float, nav: np.ndarray | None = None) -> None:
@@ -732,7 +737,11 @@ class Guidance:
         self.reference(t)
 
     def _apply_capture(self, t: float, x: np.ndarray, f: np.ndarray) -> None:
-        """Add the capture's offsets at ``t`` to the base reference in ``x``, ``f``."""
+        """Add the capture's offsets at ``t`` to the base reference in ``x``, ``f``.
+
+        Parts that have ended are skipped, and the arrays are read as Python
+        floats (numpy scalars are several times slower to compute with).
+        """
         (t0, end, pa, oa, Ta_o, ga, Ta_g, pc, oc, Tc_o, gc, Tc_g, pu, ou, Tu_o, gu, Tu_g,
          dphi, T_phi, dth, T_th, dpsi, T_psi) = self._cap
         tau = t - t0
@@ -743,57 +752,77 @@ class Guidance:
             self.gust_ref[:] = 0.0
             return
         prof = _capture_profile
-        a, a1, _, _ = prof(pa, oa, Ta_o, tau)
-        ag, ag1, _, _ = prof(0.0, ga, Ta_g, tau)
-        c, c1, c2, _ = prof(pc, oc, Tc_o, tau)
-        cg_, cg1, _, _ = prof(0.0, gc, Tc_g, tau)
-        u, u1, u2, u3 = prof(pu, ou, Tu_o, tau)
-        ug, ug1, ug2, ug3 = prof(0.0, gu, Tu_g, tau)
-        ph, ph1, _, _ = prof(dphi, 0.0, T_phi, tau)
-        th, th1, _, _ = prof(dth, 0.0, T_th, tau)
-        ps, ps1, _, _ = prof(dpsi, 0.0, T_psi, tau)
+        a = a1 = ag = ag1 = c = c1 = c2 = cg_ = cg1 = 0.0
+        u = u1 = u2 = u3 = ug = ug1 = ug2 = ug3 = 0.0
+        ph = ph1 = th = th1 = ps = ps1 = 0.0
+        if tau < Ta_o:
+            a, a1, _, _ = prof(pa, oa, Ta_o, tau)
+        if tau < Ta_g:
+            ag, ag1, _, _ = prof(0.0, ga, Ta_g, tau)
+        if tau < Tc_o:
+            c, c1, c2, _ = prof(pc, oc, Tc_o, tau)
+        if tau < Tc_g:
+            cg_, cg1, _, _ = prof(0.0, gc, Tc_g, tau)
+        if tau < Tu_o:
+            u, u1, u2, u3 = prof(pu, ou, Tu_o, tau)
+        if tau < Tu_g:
+            ug, ug1, ug2, ug3 = prof(0.0, gu, Tu_g, tau)
+        if tau < T_phi:
+            ph, ph1, _, _ = prof(dphi, 0.0, T_phi, tau)
+        if tau < T_th:
+            th, th1, _, _ = prof(dth, 0.0, T_th, tau)
+        if tau < T_psi:
+            ps, ps1, _, _ = prof(dpsi, 0.0, T_psi, tau)
         V = self.active.airspeed
-        chi, gam, w = f[FF_TRACK], f[FF_GAMMA], f[FF_TURN_RATE]
+        item = f.item
+        chi, gam, w = item(FF_TRACK), item(FF_GAMMA), item(FF_TURN_RATE)
         cc, sc = math.cos(chi), math.sin(chi)
         cgam, sgam = math.cos(gam), math.sin(gam)
         Vh = V * cgam
         A, C = a + ag, c + cg_
-        x[0] += cc * A - sc * C
-        x[1] += sc * A + cc * C
-        x[2] -= u + ug
+        xi = x.item
+        x[0] = xi(0) + cc * A - sc * C
+        x[1] = xi(1) + sc * A + cc * C
+        x[2] = xi(2) - (u + ug)
         # the own flight path tilts and turns the reference; the air mass does not
         G, G1 = u1 / V, u2 / V
         X, X1 = c1 / Vh, c2 / Vh
-        x[6] += ph
-        x[7] += th + G
-        x[8] += ps + X
+        phi = xi(6) + ph
+        theta = xi(7) + th + G
+        psi = xi(8) + ps + X
+        x[6] = phi
+        x[7] = theta
+        x[8] = psi
         # body velocity of the reference: base plus offsets, in its attitude
         A1, C1 = a1 + ag1, c1 + cg1
         vn = Vh * cc + cc * A1 - sc * C1 - w * (sc * A + cc * C)
         ve = Vh * sc + sc * A1 + cc * C1 + w * (cc * A - sc * C)
         vd = -V * sgam - u1 - ug1
-        gn = cc * ag1 - sc * cg1 - w * (sc * ag + cc * cg_)
-        ge = sc * ag1 + cc * cg1 + w * (cc * ag - sc * cg_)
-        gd = -ug1
-        cphi, sphi, cth, sth, cpsi, spsi = _trig(x)
+        cphi, sphi, cth, sth = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
+        cpsi, spsi = math.cos(psi), math.sin(psi)
         x[3], x[4], x[5] = _ned_to_body(cphi, sphi, cth, sth, cpsi, spsi, vn, ve, vd)
         g = self.gust_ref
-        g[0], g[1], g[2] = _ned_to_body(cphi, sphi, cth, sth, cpsi, spsi, gn, ge, gd)
+        if tau < Ta_g or tau < Tc_g or tau < Tu_g:
+            gn = cc * ag1 - sc * cg1 - w * (sc * ag + cc * cg_)
+            ge = sc * ag1 + cc * cg1 + w * (cc * ag - sc * cg_)
+            g[0], g[1], g[2] = _ned_to_body(cphi, sphi, cth, sth, cpsi, spsi, gn, ge, -ug1)
+        else:
+            g[0] = g[1] = g[2] = 0.0
         # body rates of the attitude offsets (Euler-rate kinematics)
         thd, psd = th1 + G1, ps1 + X1
-        x[9] += ph1 - psd * sth
-        x[10] += thd * cphi + psd * cth * sphi
-        x[11] += -thd * sphi + psd * cth * cphi
-        f[FF_ALT] += u + ug
-        f[FF_ALT_RATE] += u1 + ug1
-        f[FF_ALT_ACCEL] += u2 + ug2
-        f[FF_ALT_JERK] += u3 + ug3
-        f[FF_GAMMA] += G
-        f[FF_GAMMA_RATE] += G1
-        f[FF_TRACK] += X
-        f[FF_TURN_RATE] += X1
-        f[FF_BANK] = x[6]
-        f[FF_BANK_RATE] += ph1
+        x[9] = xi(9) + ph1 - psd * sth
+        x[10] = xi(10) + thd * cphi + psd * cth * sphi
+        x[11] = xi(11) - thd * sphi + psd * cth * cphi
+        f[FF_ALT] = item(FF_ALT) + u + ug
+        f[FF_ALT_RATE] = item(FF_ALT_RATE) + u1 + ug1
+        f[FF_ALT_ACCEL] = item(FF_ALT_ACCEL) + u2 + ug2
+        f[FF_ALT_JERK] = item(FF_ALT_JERK) + u3 + ug3
+        f[FF_GAMMA] = gam + G
+        f[FF_GAMMA_RATE] = item(FF_GAMMA_RATE) + G1
+        f[FF_TRACK] = chi + X
+        f[FF_TURN_RATE] = w + X1
+        f[FF_BANK] = phi
+        f[FF_BANK_RATE] = item(FF_BANK_RATE) + ph1
 
     # ------------------------------------------------------------------ reference
     def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:

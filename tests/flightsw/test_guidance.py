@@ -480,3 +480,18 @@ def test_a_state_that_is_no_state_is_not_captured():
     np.testing.assert_array_equal(sample(g, 3.0)[0], before)
     g.enter_hold(3.0, nav)  # falls back on the reference
     np.testing.assert_allclose(sample(g, 3.0)[0][:9], before[:9], atol=1e-9)
+
+
+def test_mission_started_at_its_own_start_is_the_first_engagement_bit_for_bit():
+    # what an application that starts the mission at engagement flies must be
+    # what the chain's implicit first-tick engagement flies (the scenario figures)
+    m = load_mission("default")
+    gb = dcm_body_to_ned(0.0, m.alpha_rad, 0.0).T @ np.array([0.0, 3.0, -4.0])
+    nav = nav_state(m.airspeed, m.alpha_rad, gust_body=gb)
+    a, b = Guidance(m), Guidance(m)
+    a.engage(0.0, nav)
+    b.start_mission(0.0, nav)
+    assert b.active is m  # not re-anchored: it is already there
+    for t in np.arange(0.0, 30.0, 0.37):
+        np.testing.assert_array_equal(sample(a, t)[0], sample(b, t)[0])
+        np.testing.assert_array_equal(a.gust_ref, b.gust_ref)
