@@ -249,7 +249,7 @@ def in_air(airspeed_m_s: float, height_m: float, cfg: InAirConfig) -> bool:
 
 
 def in_air_nav(nav: np.ndarray, cfg: InAirConfig, ground_altitude_m: float | None = None) -> bool:
-    """:func:`in_air` from a nav vector (:mod:`sim.state` layout).
+    """:func:`in_air` from a nav vector (:mod:`src_common.state` layout).
 
     ``ground_altitude_m`` defaults to the configured ground elevation.
     """

@@ -253,7 +253,7 @@ def propagate_nav(last_nav: np.ndarray, dt: float, out: np.ndarray,
     Parameters
     ----------
     last_nav
-        The last good sample (:mod:`sim.state` layout). Not modified.
+        The last good sample (:mod:`src_common.state` layout). Not modified.
     dt
         Seconds to propagate (>= 0).
     out

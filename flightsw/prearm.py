@@ -230,7 +230,7 @@ def run_prearm(cfg: PrearmConfig, *, nav: np.ndarray, nav_valid: bool, nav_age_s
                mission_error: str = "") -> PrearmReport:
     """Run every check on the vehicle's current inputs.
 
-    ``nav`` is the nav vector (:mod:`sim.state` layout); the schedule and
+    ``nav`` is the nav vector (:mod:`src_common.state` layout); the schedule and
     envelope checks read Mach, altitude, alpha and bank from it.
     """
     mach = float(nav[NAV_MACH])

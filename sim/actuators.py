@@ -1,6 +1,6 @@
 """Control-surface actuators: second order, rate- and position-limited (thesis 6.3, B.12).
 
-Surfaces, in the order of ``sim.state`` (``RUDDER, ELEVON_L, ELEVON_R, FLAP``):
+Surfaces, in the order of ``src_common.state`` (``RUDDER, ELEVON_L, ELEVON_R, FLAP``):
 rudder, left elevon, right elevon, wing flap. The throttle is not an actuator
 here; its lag lives in :mod:`sim.engine`. The flap is modelled like the other
 surfaces, but the jet regime commands it to zero and its limits (0..40 deg)

@@ -173,7 +173,7 @@ def rk4_step(x, quat, dt, t, surf, thrust, ext, wind_ned, gust_b, tabs, geom, en
 
     Inputs (surfaces, thrust, gust) are held over the step. ``k`` is (4, n)
     and ``xt`` (n,) scratch. The quaternion is renormalised after the step.
-    ``nav`` gets the sim.state layout at the new state and time ``t + dt``;
+    ``nav`` gets the src_common.state layout at the new state and time ``t + dt``;
     its clamp entry is the OR of the four stages' masks. Returns that mask.
     """
     n = x.shape[0]
@@ -210,7 +210,7 @@ def rk4_step(x, quat, dt, t, surf, thrust, ext, wind_ned, gust_b, tabs, geom, en
 
 @njit
 def fill_nav(x, quat, t, thrust, wind_ned, gust_b, act5, mask, C, fc, x12, nav):
-    """The navigation/air-data output vector (sim.state layout) of a state."""
+    """The navigation/air-data output vector (src_common.state layout) of a state."""
     air_data(x, quat, wind_ned, gust_b, C, fc)
     nav[NAV_T] = t
     for i in range(12):
@@ -342,7 +342,7 @@ class Simulator:
     Attributes
     ----------
     t : simulated time, s. x : (12,) thesis-order state (Euler even in quaternion
-    mode). nav : (N_NAV,) sim.state layout. surfaces : (4,) actuator positions,
+    mode). nav : (N_NAV,) src_common.state layout. surfaces : (4,) actuator positions,
     rad. thrust : N. clamp_mask : aero table clamp bits of the last step.
     """
 

@@ -1,7 +1,7 @@
 """``python -m sim serve``: the simulated airframe as its own process, over UDP.
 
 The server owns one simulator object and speaks the protocol of
-:mod:`sim.wire` (docs/wire.md) on 127.0.0.1 with one flight-software client:
+:mod:`src_common.wire` (docs/wire.md) on 127.0.0.1 with one flight-software client:
 
 - **lockstep**: each new ACTUATORS datagram steps the simulator exactly one
   ``dt`` and is answered by one STATE carrying the same sequence number. A

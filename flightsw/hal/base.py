@@ -2,7 +2,7 @@
 
 The flight software sees the vehicle only through a :class:`Hal`: a clock
 (``time_s``, ``sleep_until``, ``perf_counter``), the navigation vector
-(``read_nav`` in the layout of :mod:`sim.state`, with ``nav_valid`` and
+(``read_nav`` in the layout of :mod:`src_common.state`, with ``nav_valid`` and
 ``nav_age_s``) and the actuator outputs (``write_actuators`` in rad and
 throttle 0..1, ``failsafe``, ``arm``, ``disarm``).
 
@@ -110,7 +110,7 @@ class Hal(ABC):
 
     # ------------------------------------------------------------------- nav
     def read_nav(self) -> np.ndarray:
-        """Latest navigation vector, layout of :mod:`sim.state` (HAL-owned buffer)."""
+        """Latest navigation vector, layout of :mod:`src_common.state` (HAL-owned buffer)."""
         self._poll_nav()
         return self._nav
 

@@ -24,7 +24,7 @@ from flightsw.guidance import (
     Mission,
     load_mission,
 )
-from sim.config import ConfigError, config_dir
+from src_common.config import ConfigError, config_dir
 
 MISSIONS = ("default", "thesis_descent_10", "thesis_descent_2p7", "thesis_turn")
 

@@ -319,9 +319,14 @@ def test_inproc_hal_detects_external_reset():
 
 
 def test_real_model_over_sitl_matches_inproc():
-    model = pytest.importorskip("sim.model")
+    import sim.model as model
+
     sim_a = model.Simulator("default", dt=0.01)
     u_trim = sim_a.default_trim().u0.copy()
+    # compile the model's step first (as `sim serve` does before it listens): a
+    # cold numba cache takes seconds, longer than the client's link timeout
+    sim_a.step(u_trim)
+    sim_a.reset()
     with ServerThread(sim=sim_a) as st:
         hal = SitlHal(fast_cfg(timeout_s=0.5), port=st.port)
         try:
@@ -337,7 +342,6 @@ def test_real_model_over_sitl_matches_inproc():
 
 
 def test_python_m_sim_serve_with_the_model():
-    pytest.importorskip("sim.model")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     p = subprocess.Popen([sys.executable, "-m", "sim", "serve", "--port", "0", "--lockstep",
                           "--idle-exit", "20", "--seed", "1"],

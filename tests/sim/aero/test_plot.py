@@ -1,10 +1,8 @@
 """``python -m sim aero plot`` draws the thesis-style figures."""
 
-import pytest
+import matplotlib  # noqa: F401 - the test install has the plot extra; no silent skip
 
 from sim.cli import main
-
-pytest.importorskip("matplotlib")
 
 
 def test_plot_static_surface_and_vlm_curve(tmp_path):
