@@ -71,19 +71,22 @@ def test_with_the_servos_a_fast_roll_oscillation_diverges(level):
 @pytest.mark.slow
 def test_simulated_lateral_drift_grows_at_the_linear_rate(level, monkeypatch):
     # The calm hold is symmetric, so only round-off excites the lateral mode
-    # (it departs near 90 s); here a 1 um cross-track offset at the start
-    # excites it on purpose, and the nonlinear simulation's drift grows at the
-    # linear rate.
+    # (it departs near 90 s); here a 1 um cross-track offset 1 s into the
+    # flight excites it on purpose (at the start guidance would capture it into
+    # the reference), and the nonlinear simulation's drift grows at the linear
+    # rate.
     import flightsw.scenario as scenario
+    from sim.model import Simulator
 
-    start = scenario.start_state
+    step = Simulator.step
 
-    def offset(af, sched, mission):
-        tr, xs = start(af, sched, mission)
-        xs[1] += 1e-6
-        return tr, xs
+    def nudged(self, u):
+        nav = step(self, u)
+        if abs(self.t - 1.0) < 0.5 * self.dt:
+            self._x[1] += 1e-6  # east position, the first entries of either state form
+        return nav
 
-    monkeypatch.setattr(scenario, "start_state", offset)
+    monkeypatch.setattr(Simulator, "step", nudged)
     _, K, lin, model = level
     rate = _rates(pinv_closed_loop(model, K, actuator_effectiveness(lin), DT))[0].real
     x = scenario.fly(scenario.load_scenario("hold"), arch="thesis-pinv", actuators="instant",
