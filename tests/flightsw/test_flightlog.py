@@ -29,7 +29,7 @@ from flightsw.flightlog.cli import main as log_main
 from flightsw.flightlog.config import parse_flightlog_config
 from flightsw.flightlog.format import CHUNK_HEAD, FILE_HEAD, MAGIC
 from flightsw.record import RECORD_DTYPE, RecordRing, new_record
-from sim import state as S
+from src_common import state as S
 from src_common.config import ConfigError
 
 MODES = ["standby", "mission", "hold", "terminate"]

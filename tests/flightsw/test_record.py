@@ -17,7 +17,7 @@ from flightsw.record import (
     RecordRing,
     new_record,
 )
-from sim import state as S
+from src_common import state as S
 
 # The brief's field list: name -> (numpy kind+size, shape)
 BRIEF = {

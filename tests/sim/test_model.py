@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from sim import state as S
 from sim.model import NAV_NAMES, Plant, Simulator, main_run, run_scenario
 from sim.trim import trim_level
+from src_common import state as S
 from tests.thesis_data import thesis_point
 
 D = math.pi / 180.0
