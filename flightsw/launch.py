@@ -220,18 +220,22 @@ def load_flight_config(name_or_path: str, envelope: Any = None) -> Section:
     for k in sch.data:
         if k not in ("alt_m", "mach"):
             raise ConfigError(path, sch._key(str(k)), "unknown key; expected alt_m or mach")
-    if sch.has("alt_m"):
-        alts = _numbers(sch, "alt_m")
-        if envelope is not None and (alts[0] < envelope.altitude_min_m
-                                     or alts[-1] > envelope.altitude_max_m):
-            raise ConfigError(path, sch._key("alt_m"), f"outside the flight envelope "
-                              f"{envelope.altitude_min_m:g}..{envelope.altitude_max_m:g} m")
-    if sch.has("mach"):
-        machs = _numbers(sch, "mach")
-        if envelope is not None and (machs[0] < envelope.mach_min
-                                     or machs[-1] > envelope.mach_max):
-            raise ConfigError(path, sch._key("mach"), f"outside the flight envelope "
-                              f"Mach {envelope.mach_min:g}..{envelope.mach_max:g}")
+    if envelope is None:
+        envelope_ranges = {}
+    else:
+        envelope_ranges = {
+            "alt_m": (envelope.altitude_min_m, envelope.altitude_max_m,
+                      f"{envelope.altitude_min_m:g}..{envelope.altitude_max_m:g} m"),
+            "mach": (envelope.mach_min, envelope.mach_max,
+                     f"Mach {envelope.mach_min:g}..{envelope.mach_max:g}")}
+    for key in ("alt_m", "mach"):
+        if not sch.has(key):
+            continue
+        grid = _numbers(sch, key)
+        if key in envelope_ranges:
+            lo, hi, shown = envelope_ranges[key]
+            if grid[0] < lo or grid[-1] > hi:
+                raise ConfigError(path, sch._key(key), f"outside the flight envelope {shown}")
     return cfg
 
 
