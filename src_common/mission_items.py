@@ -27,10 +27,11 @@ turn                    ``NAV_LOITER_TURNS`` centred on the turn:
 Every leg is one NAV item (:func:`leg_item_seqs` gives their seqs); DO items
 set what the next NAV items fly with. Positions: flat earth about
 :class:`Home` with the WGS84 meridian and prime-vertical radii at the home
-latitude; altitudes in ``MAV_FRAME_GLOBAL_RELATIVE_ALT`` are the mission's
-altitudes (the NED origin is at Home). Item positions follow the ideal path
-(no transition blends); they place the legs on a map and are checked for
-consistency, the vehicle flies guidance's smoothed path.
+latitude plus the point's AMSL altitude (as the link's telemetry); altitudes
+in ``MAV_FRAME_GLOBAL_RELATIVE_ALT`` are the mission's altitudes (the NED
+origin is at Home). Item positions follow the ideal path (no transition
+blends); they place the legs on a map and are checked for consistency, the
+vehicle flies guidance's smoothed path.
 
 Round trip: ``items_to_mission(mission_to_items(m, h), h, base=m)`` returns
 ``m``'s ``start`` and ``legs`` exactly (also after the float32 of the wire)
@@ -142,19 +143,30 @@ def _radii(lat_deg: float) -> tuple[float, float]:
     return WGS84_A * (1.0 - WGS84_E2) / w ** 1.5, WGS84_A / math.sqrt(w)
 
 
-def ned_to_latlon(home: Home, north_m: float, east_m: float) -> tuple[int, int]:
-    """Flat-earth NED offset about ``home`` to (lat, lon) in degE7 (rounded)."""
+def ned_to_latlon(home: Home, north_m: float, east_m: float,
+                  alt_m: float = 0.0) -> tuple[int, int]:
+    """Flat-earth NED offset about ``home`` to (lat, lon) in degE7 (rounded).
+
+    ``alt_m`` is the point's altitude above Home: the offsets are arcs at its
+    AMSL altitude (the radii of curvature plus ``home.alt_m + alt_m``), as the
+    link's telemetry places the aircraft (flightsw/link/geo.py).
+    """
     rm, rn = _radii(home.lat_deg)
-    lat = home.lat_deg + north_m / rm / _DEG
-    lon = home.lon_deg + east_m / (rn * math.cos(home.lat_deg * _DEG)) / _DEG
+    up = home.alt_m + alt_m
+    lat = home.lat_deg + north_m / (rm + up) / _DEG
+    lon = home.lon_deg + east_m / ((rn + up) * math.cos(home.lat_deg * _DEG)) / _DEG
+    lon = (lon + 180.0) % 360.0 - 180.0
     return int(round(lat * 1e7)), int(round(lon * 1e7))
 
 
-def latlon_to_ned(home: Home, lat_e7: int, lon_e7: int) -> tuple[float, float]:
+def latlon_to_ned(home: Home, lat_e7: int, lon_e7: int,
+                  alt_m: float = 0.0) -> tuple[float, float]:
     """Inverse of :func:`ned_to_latlon`: (north, east) in m about ``home``."""
     rm, rn = _radii(home.lat_deg)
-    north = (lat_e7 * 1e-7 - home.lat_deg) * _DEG * rm
-    east = (lon_e7 * 1e-7 - home.lon_deg) * _DEG * rn * math.cos(home.lat_deg * _DEG)
+    up = home.alt_m + alt_m
+    north = (lat_e7 * 1e-7 - home.lat_deg) * _DEG * (rm + up)
+    dlon = (lon_e7 * 1e-7 - home.lon_deg + 180.0) % 360.0 - 180.0
+    east = dlon * _DEG * (rn + up) * math.cos(home.lat_deg * _DEG)
     return north, east
 
 
@@ -218,7 +230,7 @@ def mission_to_items(mission: dict, home: Home) -> list[MissionItem]:
             z: float = 0.0) -> None:
         x = y = 0
         if north is not None:
-            x, y = ned_to_latlon(home, north, east)
+            x, y = ned_to_latlon(home, north, east, z)
         items.append(MissionItem(len(items), frame, cmd, int(not items), 1,
                                  float(p1), float(p2), float(p3), float(p4), x, y, float(z)))
 
@@ -302,11 +314,12 @@ def _altitude(it: MissionItem, home: Home) -> float:
 
 
 def _position(it: MissionItem, home: Home) -> tuple[float, float]:
+    """North, east (m) of a positional item (at its own altitude's radius)."""
     if not (-900_000_000 <= it.x <= 900_000_000):
         raise MissionItemError(it.seq, "x", f"latitude {it.x} degE7 outside +-90 deg")
     if not (-1_800_000_000 <= it.y <= 1_800_000_000):
         raise MissionItemError(it.seq, "y", f"longitude {it.y} degE7 outside +-180 deg")
-    return latlon_to_ned(home, it.x, it.y)
+    return latlon_to_ned(home, it.x, it.y, _altitude(it, home))
 
 
 def items_to_mission(items: list[MissionItem], home: Home, base: dict | None = None,
@@ -343,7 +356,8 @@ def items_to_mission(items: list[MissionItem], home: Home, base: dict | None = N
         raise MissionItemError(None, "count", "a mission needs at least a start and one leg")
     for i, it in enumerate(items):
         if it.seq != i:
-            raise MissionItemError(it.seq, "seq", f"expected {i} (items must be 0..n-1 in order)")
+            raise MissionItemError(i, "seq", f"got {it.seq}, expected {i} (items are 0..n-1 in "
+                                   "order)")
         if it.mission_type != MAV_MISSION_TYPE_MISSION:
             raise MissionItemError(it.seq, "mission_type",
                                    f"{it.mission_type} is not a mission item")
