@@ -76,6 +76,7 @@ within the ``smoothing`` vertical limits, pitch and bank offsets within the
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -229,8 +230,11 @@ class Mission:
     def __init__(self, name: str, source: str, start: dict[str, float], legs: tuple[Leg, ...],
                  smoothing: Smoothing, alpha_rad: float, gravity: float,
                  segments: np.ndarray, capture: Capture | None = None,
-                 limits: Limits | None = None):
+                 limits: Limits | None = None, data: dict | None = None):
         self.name = name
+        #: the validated mission mapping it was built from (config/missions
+        #: format; None for guidance's own holds): what a ground station downloads
+        self.data = data
         self.source = source
         self.start = start
         self.legs = legs
@@ -266,7 +270,27 @@ class Mission:
                      heading_deg=float(track_rad) / DEG)
         segments = _build_segments(start, self.legs, self.airspeed, psi0=float(track_rad))
         return Mission(self.name, self.source, start, self.legs, self.smoothing,
-                       self.alpha_rad, self.gravity, segments, self.capture, self.limits)
+                       self.alpha_rad, self.gravity, segments, self.capture, self.limits,
+                       self.data)
+
+    def from_leg(self, k: int) -> Mission:
+        """This mission flown from its leg ``k`` (0-based): the legs before it dropped.
+
+        The start altitude is the altitude the mission has when leg ``k``
+        begins; position and track are anchored where the aircraft is when it
+        starts (:meth:`Guidance.start_mission`). Raises IndexError for a leg
+        that does not exist. Leg ``k`` of this mission is leg 0 of the result.
+        """
+        if not 0 <= k < len(self.legs):
+            raise IndexError(f"leg {k} of a mission with {len(self.legs)} legs")
+        if k == 0:
+            return self
+        h = float(self.start["altitude_m"]) + sum(leg.alt_change_m for leg in self.legs[:k])
+        start = dict(self.start, altitude_m=h)
+        legs = self.legs[k:]
+        segments = _build_segments(start, legs, self.airspeed)
+        return Mission(self.name, self.source, start, legs, self.smoothing, self.alpha_rad,
+                       self.gravity, segments, self.capture, self.limits, self.data)
 
     @classmethod
     def from_dict(cls, data: dict, path: str | Path = "<memory>") -> Mission:
@@ -328,7 +352,7 @@ class Mission:
         return cls(name=root.str("name", Path(str(path)).stem), source=str(path), start=start,
                    legs=tuple(legs), smoothing=smoothing, alpha_rad=alpha, gravity=g,
                    segments=segments, capture=capture,
-                   limits=Limits(h_min, h_max, bank_max))
+                   limits=Limits(h_min, h_max, bank_max), data=copy.deepcopy(dict(data)))
 
 
 def load_mission(name_or_path: str | Path = "default") -> Mission:
@@ -601,7 +625,9 @@ class Guidance:
         self._fly(m, float(t), "mission")
         self._capture(float(t), xs, self._gs)
 
-    def enter_hold(self, t: float, nav: np.ndarray | None = None) -> None:
+    def enter_hold(self, t: float, nav: np.ndarray | None = None, *,
+                   altitude_m: float | None = None, airspeed_m_s: float | None = None,
+                   climb_rate_m_s: float | None = None) -> None:
         """Straight and level from time ``t`` at the altitude, airspeed and track of entry.
 
         The entry's climb or descent is levelled off and its turn rolled out
@@ -613,6 +639,15 @@ class Guidance:
         state is the aircraft's (position, altitude, true airspeed, flight path
         through the air, coordinated turn rate of its bank), captured with the
         air-mass motion it has; without it, the current reference's.
+
+        A ground station's targets (``DO_CHANGE_ALTITUDE``, ``DO_CHANGE_SPEED``):
+        with ``altitude_m`` the hold, once levelled off, climbs or descends to
+        that altitude at ``climb_rate_m_s`` (slower for a change too short to
+        reach that rate within the smoothing limits) and holds it; with
+        ``airspeed_m_s`` it flies that airspeed, reached through the capture:
+        the reference starts at the entry's velocity and blends onto the new
+        airspeed within the capture's horizontal limits. The caller validates
+        the targets against the envelope.
         """
         t = float(t)
         gust = self._switch_state(t, nav)
@@ -635,7 +670,26 @@ class Guidance:
             track = float(f[FF_TRACK])
             turn = float(f[FF_TURN_RATE])
             h0 = float(f[FF_ALT])
-        self._fly(_hold_mission(m, xs[0], xs[1], h0, V, track, rate, turn), t, "hold")
+        north, east = float(xs[0]), float(xs[1])
+        if airspeed_m_s is not None and float(airspeed_m_s) != V:
+            # the hold's path starts behind the entry point by the distance the
+            # reference loses (or gains) while its speed blends over, so the
+            # capture does not catch up that distance (overshooting the speed)
+            dv = float(airspeed_m_s) - V
+            cp = m.capture
+            T = capture_time(0.0, dv, cp.horizontal_accel_max, cp.horizontal_jerk_max)
+            for _ in range(20):
+                T = capture_time(0.5 * dv * T, dv, cp.horizontal_accel_max,
+                                 cp.horizontal_jerk_max)
+            north -= 0.5 * dv * T * math.cos(track)
+            east -= 0.5 * dv * T * math.sin(track)
+            V = float(airspeed_m_s)
+        climb = None
+        if altitude_m is not None:
+            if climb_rate_m_s is None or not climb_rate_m_s > 0.0:
+                raise ValueError("an altitude target needs a positive climb_rate_m_s")
+            climb = (float(altitude_m), float(climb_rate_m_s))
+        self._fly(_hold_mission(m, north, east, h0, V, track, rate, turn, climb), t, "hold")
         self._capture(t, xs, self._gs)
 
     def engage(self, t: float, nav: np.ndarray) -> bool:
@@ -940,11 +994,15 @@ class Guidance:
 
 
 def _hold_mission(m: Mission, north: float, east: float, h0: float, V: float, track: float,
-                  rate: float, turn: float) -> Mission:
+                  rate: float, turn: float,
+                  climb: tuple[float, float] | None = None) -> Mission:
     """Straight and level after levelling off ``rate`` and rolling out ``turn`` (one blend).
 
     Rates beyond the mission's own bounds (climb rate 0.5 V, bank
-    ``limits.max_bank_deg``) are taken at those bounds.
+    ``limits.max_bank_deg``) are taken at those bounds. ``climb``: (target
+    altitude, climb rate): once level, climb or descend to the target as a
+    mission's climb or descent leg does (blend up, constant rate, blend down),
+    at a lower rate when the change is too short for ``rate * blend_time``.
     """
     lim = m.limits
     rate = max(-0.5 * V, min(0.5 * V, rate))
@@ -963,11 +1021,48 @@ def _hold_mission(m: Mission, north: float, east: float, h0: float, V: float, tr
         _eval_segment(np.array(row), dur, V, end)
         h0, track, north, east = end
         t = dur
+    if climb is not None:
+        dh = climb[0] - h0
+        if dh != 0.0:
+            r = _climb_rate_for(abs(dh), min(climb[1], 0.5 * V), sm)
+            r = math.copysign(r, dh)
+            tb = blend_time(r, sm.vertical_accel_max, sm.vertical_jerk_max)
+            # the two blends change the altitude by r tb; the constant part the rest
+            parts = [(tb, 0.0, r), (abs(dh) / abs(r) - tb, r, r), (tb, r, 0.0)]
+            for dur, r0, r1 in parts:
+                if not dur > 1e-9:
+                    continue
+                row = [t, dur, h0, r0, r1, track, 0.0, 0.0, north, east, 0.0]
+                rows.append(row)
+                end = np.zeros(4)
+                _eval_segment(np.array(row), dur, V, end)
+                h0, track, north, east = end
+                t += dur
+            h0 = climb[0]  # exactly the target (the blends' sum carries rounding)
     rows.append([t, math.inf, h0, 0.0, 0.0, track, 0.0, 0.0, north, east, 0.0])
     start = {"north_m": float(north), "east_m": float(east), "altitude_m": float(h0),
              "airspeed_m_s": float(V), "heading_deg": float(track) / DEG}
     return Mission("hold", m.source, start, (Leg("hold", math.inf),), sm, m.alpha_rad,
                    m.gravity, np.array(rows), m.capture, lim)
+
+
+def _climb_rate_for(change: float, rate: float, sm: Smoothing) -> float:
+    """The climb rate for an altitude ``change`` (> 0): ``rate``, or less when the change
+    is shorter than ``rate * blend_time(rate)`` (the two blends alone); then the rate
+    whose blends make exactly the change (``r * blend_time(r)`` grows with ``r``)."""
+    def span(r: float) -> float:
+        return r * blend_time(r, sm.vertical_accel_max, sm.vertical_jerk_max)
+
+    if span(rate) <= change:
+        return rate
+    lo, hi = 0.0, rate
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if span(mid) > change:
+            hi = mid
+        else:
+            lo = mid
+    return lo if lo > 0.0 else hi
 
 
 def _trig(x: np.ndarray) -> tuple[float, float, float, float, float, float]:

@@ -248,6 +248,7 @@ class HealthMonitor:
         self.details: dict[int, str] = {}
         self.events: deque[HealthEvent] = deque(maxlen=self.cfg.history)
         self.last_events: tuple[HealthEvent, ...] = ()
+        self.event_count = 0  # events so far (``events`` keeps the last ``history``)
         self.updates = 0
         self._t_prev: float | None = None
         self._prev: HealthInputs = HealthInputs()
@@ -331,6 +332,7 @@ class HealthMonitor:
                 ev = HealthEvent(t, f, bool(word & f), now.get(f, "cleared"))
                 events.append(ev)
                 self.events.append(ev)
+                self.event_count += 1
         self.word = word
         self.details = now
         self.last_events = tuple(events)

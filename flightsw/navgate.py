@@ -387,7 +387,22 @@ class NavGate:
     """
 
     def __init__(self, config: NavGateConfig | None = None):
-        self.cfg = cfg = config if config is not None else load_navgate_config()
+        self.reconfigure(config if config is not None else load_navgate_config())
+        self._base = np.zeros(N_NAV)  # last good sample: what is propagated
+        self._pred = np.zeros(N_NAV)  # the propagated sample
+        self._src: np.ndarray | None = None  # the buffer _head views
+        self._head: np.ndarray | None = None
+        self.counts = [0] * len(NavStatus)
+        self.dropouts = 0
+        self.timeouts = 0
+        self.recoveries = 0
+        self.out_of_envelope = 0  # accepted samples outside the envelope
+        self.reset()
+
+    def reconfigure(self, cfg: NavGateConfig) -> None:
+        """Use new settings (a ground parameter change: between ticks). The gate's
+        state (phase, counters, the last good sample) is kept."""
+        self.cfg = cfg
         env = cfg.envelope
         self.action = cfg.action
         self._stale = cfg.stale_s + _EPS_S
@@ -399,16 +414,6 @@ class NavGate:
         self._h0, self._h1 = env.altitude_min_m, env.altitude_max_m
         self._a0, self._a1 = env.alpha_min_rad, env.alpha_max_rad
         self._bank = env.bank_max_rad
-        self._base = np.zeros(N_NAV)  # last good sample: what is propagated
-        self._pred = np.zeros(N_NAV)  # the propagated sample
-        self._src: np.ndarray | None = None  # the buffer _head views
-        self._head: np.ndarray | None = None
-        self.counts = [0] * len(NavStatus)
-        self.dropouts = 0
-        self.timeouts = 0
-        self.recoveries = 0
-        self.out_of_envelope = 0  # accepted samples outside the envelope
-        self.reset()
 
     def reset(self) -> None:
         """Back to the start-up state (no good sample yet); counters are kept."""

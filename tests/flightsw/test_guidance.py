@@ -495,3 +495,65 @@ def test_mission_started_at_its_own_start_is_the_first_engagement_bit_for_bit():
     for t in np.arange(0.0, 30.0, 0.37):
         np.testing.assert_array_equal(sample(a, t)[0], sample(b, t)[0])
         np.testing.assert_array_equal(a.gust_ref, b.gust_ref)
+
+
+# ---------------------------------------------------------------- ground targets
+def test_hold_altitude_target_climbs_at_the_rate_and_ends_exactly_there():
+    from flightsw.guidance import blend_time
+
+    m = load_mission("default")
+    g = Guidance(m)
+    g.reference(10.0)
+    g.enter_hold(10.0, altitude_m=5100.0, climb_rate_m_s=2.7)
+    sm = m.smoothing
+    tb = blend_time(2.7, sm.vertical_accel_max, sm.vertical_jerk_max)
+    # mid-climb: the rate itself; the whole change takes 100 / 2.7 + tb (as a leg)
+    _, f = g.reference(10.0 + 0.5 * (100.0 / 2.7 + tb))
+    assert f[FF_ALT_RATE] == pytest.approx(2.7, abs=1e-12)
+    x, f = g.reference(10.0 + 100.0 / 2.7 + tb + 1e-6)
+    assert -x[2] == 5100.0 and f[FF_ALT_RATE] == 0.0
+    # a descent to a lower target the same way
+    g.enter_hold(200.0, altitude_m=5000.0, climb_rate_m_s=2.7)
+    x, _ = g.reference(200.0 + 100.0 / 2.7 + tb + 1e-6)
+    assert -x[2] == 5000.0
+
+
+def test_hold_altitude_target_too_close_for_the_rate_slows_down_to_fit_the_blends():
+    from flightsw.guidance import blend_time
+
+    m = load_mission("default")
+    sm = m.smoothing
+    g = Guidance(m)
+    g.reference(0.0)
+    g.enter_hold(0.0, altitude_m=5001.0, climb_rate_m_s=2.7)
+    rates = [g.reference(t)[1][FF_ALT_RATE] for t in np.arange(0.0, 20.0, 0.01)]
+    peak = max(rates)
+    # two blends alone make the 1 m: r * blend_time(r) = 1 m at the peak rate r
+    assert peak * blend_time(peak, sm.vertical_accel_max, sm.vertical_jerk_max) == \
+        pytest.approx(1.0, rel=1e-3)
+    assert -g.reference(30.0)[0][2] == 5001.0
+
+
+def test_hold_speed_target_blends_monotonically_without_overshoot():
+    m = load_mission("default")
+    g = Guidance(m)
+    g.reference(10.0)
+    g.enter_hold(10.0, airspeed_m_s=150.0)
+    ts = np.arange(10.0, 150.0, 0.1)
+    speed = []
+    for t in ts:
+        x, f = g.reference(t)
+        speed.append(float(np.hypot(np.hypot(x[3], x[4]), x[5])))
+    speed = np.array(speed)
+    assert speed[0] == pytest.approx(140.2, abs=1e-9)
+    assert np.all(np.diff(speed) >= -1e-9) and speed.max() <= 150.0 + 1e-9
+    assert speed[-1] == pytest.approx(150.0, abs=1e-9)
+
+
+def test_mission_from_a_leg_starts_at_that_legs_altitude():
+    m = load_mission("default")
+    sub = m.from_leg(3)  # the turn, after the 500 m descent
+    assert sub.start["altitude_m"] == 4500.0 and sub.legs == m.legs[3:]
+    assert m.from_leg(0) is m
+    with pytest.raises(IndexError):
+        m.from_leg(len(m.legs))
