@@ -20,6 +20,10 @@ groups:
   telemetry: {rate_hz: 20.0, mode: auto, offset: 1}
   flight_log: {rate_hz: 10.0, mode: auto, offset: 2}
   health: {rate_hz: 1.0, mode: auto, offset: 3}
+  # the MAVLink ground link (flightsw/link, docs/link.md): inline every tick in
+  # lockstep (deterministic); in real time the link runs on a thread of its own
+  # woken by its socket, and this task only checks that thread in
+  link: {rate_hz: 100.0, mode: inline}
 tasks:
   # budget_us: time budget; a run over it is an overrun.
   # on_error: isolate (disable for good) | restart (reset hook, re-enable
@@ -38,3 +42,6 @@ tasks:
                     max_restarts: 3, restart_delay_s: 1.0}
   health_report:   {group: health, order: 0, budget_us: 5000.0, on_error: restart,
                     max_restarts: 3, restart_delay_s: 2.0}
+  # the ground link: bound only when a launcher runs one (flightsw sitl, flightsw run)
+  link:            {group: link, order: 0, budget_us: 3000.0, on_error: restart, optional: true,
+                    max_restarts: 3, restart_delay_s: 1.0}

@@ -61,6 +61,8 @@ TaskFn = Callable[[float], None]
 
 # Task states.
 UNBOUND, OK, ISOLATED, RESTARTING = "unbound", "ok", "isolated", "restarting"
+#: an ``optional`` task nothing bound when the executive started: not run, not reported
+DISABLED = "disabled"
 
 
 # --------------------------------------------------------------------------- config
@@ -86,6 +88,7 @@ class TaskSpec:
     max_restarts: int
     restart_delay_s: float
     overrun_limit: int  # consecutive overruns that isolate the task; 0: never
+    optional: bool = False  # may stay unbound (a launcher binds it or not): then disabled
 
 
 @dataclass(frozen=True)
@@ -159,6 +162,7 @@ def parse_executive_config(data: dict[str, Any], path: str | Path = "<dict>") ->
             max_restarts=t.int("max_restarts", 3, min=0),
             restart_delay_s=t.float("restart_delay_s", 1.0, min=0.0),
             overrun_limit=t.int("overrun_limit", 0, min=0),
+            optional=t.bool("optional", False),
         ))
     if not any(t.group == chains[0].name for t in tasks):
         raise ConfigError(path, "tasks", "the chain group has no tasks")
@@ -421,6 +425,9 @@ class Executive:
         self.k = 0
         self._perf_start = hal.perf_counter()
         self._started = True
+        for t in self.tasks.values():
+            if t.state == UNBOUND and t.spec.optional and not t.group.chain:
+                t.state = DISABLED
         unbound = [t.name for t in self.chain if t.state == UNBOUND]
         if unbound:
             # An incomplete chain must not fly: failsafe from the start.

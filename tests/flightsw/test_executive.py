@@ -342,3 +342,21 @@ def test_config_errors_name_the_key(change, key):
     with pytest.raises(ConfigError) as ei:
         cfg(**change)
     assert ei.value.key == key and ei.value.path == "test.yaml"
+
+
+def test_an_optional_task_left_unbound_is_disabled_not_reported():
+    from flightsw.executive import DISABLED
+
+    c = load_executive_config()
+    spec = {t.name: t for t in c.tasks}
+    assert spec["link"].optional and not spec["telemetry"].optional
+    hal = FakeHal()
+    exe = Executive(hal, c)
+    for name in spec:
+        if name not in ("link", "telemetry"):
+            exe.bind(name, lambda t: None)
+    hal.arm()
+    exe.run(max_ticks=500)
+    health = exe.health()
+    assert health["link"] == DISABLED and exe.tasks["link"].last_ok_tick == -1
+    assert health["telemetry"] == "unbound"
