@@ -54,3 +54,10 @@ link:
   max_stream_rate_hz: 50.0     # SET_MESSAGE_INTERVAL faster than this is refused
   # SERVO_OUTPUT_RAW maps surface angles over these airframe limits to PWM.
   airframe: default
+  # Mission protocol (flightsw/link/mission.py validates this section).
+  mission:
+    retry_timeout_s: 0.25      # an item not received within this is requested again
+    transfer_timeout_s: 3.0    # an upload silent for this long is given up
+    max_items: 500             # a larger MISSION_COUNT is answered NO_SPACE
+    current_interval_s: 1.0    # MISSION_CURRENT period (and at every leg change)
+    load_timeout_s: 1.0        # the vehicle not done loading the mission within this: ERROR
