@@ -27,6 +27,7 @@ import os
 import select
 import socket
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -181,6 +182,7 @@ class Link:
                 lambda _mav, msg_id: msg_id == mavlink2.MAVLINK_MSG_ID_RADIO_STATUS)
         self.mav = mavlink2.MAVLink(_Writer(self), srcSystem=sysid, srcComponent=compid)
         self.mav.signing = self.signing
+        self._pending: deque[mavlink2.MAVLink_message] = deque()
         self._next_heartbeat = 0.0
         self.heartbeat()
 
@@ -270,22 +272,29 @@ class Link:
     def wait(self, match: Callable[[mavlink2.MAVLink_message], bool], timeout: float,
              types: tuple[str, ...] = ()) -> mavlink2.MAVLink_message | None:
         """The first message from the target (any system before one is chosen) of one of
-        ``types`` (all if empty) for which ``match`` is true, or None after ``timeout`` s."""
+        ``types`` (all if empty) for which ``match`` is true, or None after ``timeout`` s.
+
+        Messages received are consumed in order: those before the match are
+        dropped, those after it wait for the next call."""
         deadline = time.monotonic() + timeout
         while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                return None
-            for m in self.receive(left):
+            while self._pending:
+                m = self._pending.popleft()
                 if types and m.get_type() not in types:
                     continue
                 if self.target_system is not None and m.get_srcSystem() != self.target_system:
                     continue
                 if match(m):
                     return m
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            self._pending.extend(self.receive(left))
 
     def pump(self, duration: float) -> None:
-        """Receive (feeding the listeners) for ``duration`` seconds."""
+        """Receive (feeding the listeners) for ``duration`` seconds; what arrives is
+        not kept for :meth:`wait`."""
+        self._pending.clear()
         deadline = time.monotonic() + duration
         while (left := deadline - time.monotonic()) > 0:
             self.receive(left)
@@ -313,7 +322,10 @@ class Link:
         if hb is None:
             who = "a vehicle" if target is None else f"vehicle {target}"
             extra = ""
-            if self.rejected:
+            if self.signing.secret_key is not None and not self.received and not self.rejected:
+                extra = " (nothing heard: a signing vehicle ignores a wrong key; check " \
+                        "--signing-key)"
+            elif self.rejected:
                 extra = (f" ({self.rejected} frames dropped: bad CRC or signature; "
                          "check --signing-key)" if self.signing.secret_key is not None
                          else f" ({self.rejected} bad frames dropped)")
