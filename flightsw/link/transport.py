@@ -177,10 +177,18 @@ class UdpTransport:
                 st["rx_bad_crc" if "CRC" in str(exc) else "rx_truncated"] += 1
                 i += 1
                 continue
-            i += flen
-            if isinstance(msg, mavlink2.MAVLink_unknown):
-                st["rx_unknown_msgid"] += 1
+            except Exception:  # a header pymavlink cannot unpack
+                st["rx_truncated"] += 1
+                i += 1
                 continue
+            if isinstance(msg, mavlink2.MAVLink_unknown):
+                # no CRC_EXTRA for an unknown id: the frame cannot be verified. Skip
+                # it whole only when a frame (or the datagram's end) follows it.
+                st["rx_unknown_msgid"] += 1
+                end = i + flen
+                i = end if end == n or data[end] in _MARKERS else i + 1
+                continue
+            i += flen
             st["rx_msgs"] += 1
             out.append((msg, addr))
             last = msg
@@ -221,7 +229,9 @@ class UdpTransport:
         ``to=None``: to every endpoint and every peer; else to that address.
         Send errors (a full buffer, an unreachable port) are counted, not raised.
         """
-        buf = msg.pack(self.mav)
+        mav = self.mav
+        buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) % 256  # pymavlink advances it only in MAVLink.send()
         st = self.stats
         st["tx_msgs"] += 1
         for a in (self._dests if to is None else (to,)):
