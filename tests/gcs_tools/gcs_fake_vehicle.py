@@ -60,7 +60,8 @@ class FakeVehicle:
     # fault injection
     drop_commands: int = 0  # ignore this many COMMAND_LONGs first
     drop_param_indices: set[int] = field(default_factory=set)  # left out of the first list
-    drop_mission_msgs: int = 0  # ignore this many MISSION_COUNT/MISSION_ITEM_INT first
+    drop_mission_counts: int = 0  # ignore this many MISSION_COUNTs first
+    drop_mission_items: int = 0  # ignore this many MISSION_ITEM_INTs first
     reject_mission: str = ""  # non-empty: the upload is refused with this reason
     ack_in_progress: bool = False  # answer a command IN_PROGRESS first, then ACCEPTED
 
@@ -315,8 +316,11 @@ class FakeVehicle:
         if int(getattr(m, "mission_type", 0)) != 0:
             self._mack(m, mavlink2.MAV_MISSION_UNSUPPORTED)
             return
-        if kind in ("MISSION_COUNT", "MISSION_ITEM_INT") and self.drop_mission_msgs > 0:
-            self.drop_mission_msgs -= 1
+        if kind == "MISSION_COUNT" and self.drop_mission_counts > 0:
+            self.drop_mission_counts -= 1
+            return
+        if kind == "MISSION_ITEM_INT" and self.drop_mission_items > 0:
+            self.drop_mission_items -= 1
             return
         if kind == "MISSION_COUNT":
             if m.count == 0:
