@@ -45,7 +45,7 @@ solver:
   max_iterations: 30   # per level; n = 4 needs a handful
   tolerance: 1.0e-6    # relative unmet demand reported as "met"
 
-# Anti-windup of the LQ integrators (flightsw/control/controller.py): an axis'
+# Anti-windup of the LQ integrators (flightsw/control/lq_alloc.py): an axis'
 # demand counts as unmet when more than this fraction of its typical magnitude
 # (1 / the axis weight above: 15 N of X, 20 N of Z, 20 N m of M, ...) is left; the
 # altitude integrator holds while X, Z or M is unmet, the cross-track one

@@ -806,7 +806,7 @@ class ConstrainedAllocator(_AllocatorBase):
         The actuator-space solve with its two ingredients given separately:
         for an effector linearised about its last command rather than about
         the position it should return to (the flap as a secondary pitch
-        effector, ``flightsw.control.controller``), ``u0`` and ``pref`` differ.
+        effector, ``flightsw.control.lq_alloc``), ``u0`` and ``pref`` differ.
         Non-finite input holds the last command, as :meth:`allocate`.
         """
         if (not self._prepare(tau, u_prev, dt, "virtual") or pref.shape != (self.n,)

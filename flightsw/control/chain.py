@@ -4,7 +4,10 @@ Built once from an airframe, a gain schedule and a mission, and used both by
 the in-process scenarios (:mod:`flightsw.scenario`) and by the executive's
 tasks (:mod:`flightsw.vehicle`), so the two fly exactly the same code. Per
 tick: :meth:`guide` (reference at guidance time), :meth:`compute` (LQ demand
-from the nav vector) and :meth:`allocate` (commands inside the limits).
+from the nav vector), :meth:`allocate_commands` (the tick's outputs: commands
+inside the limits, or the forces) and :meth:`advance` (the controller's states
+over the tick: servo and engine models, integrators). The controller is the
+schedule architecture's (:func:`flightsw.control.factory.make_controller`).
 Nothing is allocated per tick.
 
 Engagement and mode changes are bumpless (:mod:`flightsw.guidance`): the first
@@ -26,10 +29,8 @@ import math
 
 import numpy as np
 
-from flightsw.control.controller import BASE_INPUTS, FLAP_INPUTS, FlightController
+from flightsw.control.factory import make_controller
 from flightsw.control.schedule import GainSchedule
-from src_common.config import ConfigError
-from src_common.engine import engine_params, max_thrust
 from src_common.state import NAV_ALPHA, NAV_ALT, NAV_BETA, NAV_MACH, NAV_T, NAV_VT, NAV_X
 
 
@@ -42,23 +43,10 @@ def trim_feedforward_for(arch: str) -> bool:
     return sec.bool(arch, True)
 
 
-def _allocation_variant(sched: GainSchedule) -> str | None:
-    """The allocation variant the schedule's weight set names (``allocation_variant``)."""
-    from flightsw.control.weights import load_weights
-
-    name = sched.meta.get("weights")
-    return None if name is None else load_weights(name).allocation_variant
-
-
 class ControlChain:
     """Guidance, controller and allocator of one architecture over one mission."""
 
     def __init__(self, airframe, sched: GainSchedule, mission, trim_feedforward: bool = True):
-        from flightsw.control.allocation import (
-            ConstrainedAllocator,
-            PseudoInverseAllocator,
-            load_allocation_config,
-        )
         from flightsw.guidance import Guidance
         from src_common.atmosphere import isa
 
@@ -76,38 +64,7 @@ class ControlChain:
             return math.atan2(kb[1][5], kb[1][3])
 
         self.guidance = Guidance(mission, trim=alpha_of)
-        b0 = sched.B_act[0, 0]
-        if self.arch == "lq-alloc":
-            variant = _allocation_variant(sched)
-            acfg = load_allocation_config(variant=variant)
-            if acfg.inputs == FLAP_INPUTS:
-                # the flap's column is set every tick, from its load curve
-                b0 = np.column_stack([b0, np.zeros(6)])
-            elif acfg.inputs != BASE_INPUTS:
-                key = "inputs" if variant is None else f"variants.{variant}.inputs"
-                raise ConfigError(acfg.source, key,
-                                  f"the controller allocates {list(BASE_INPUTS)} or, with the "
-                                  f"flap as secondary pitch effector, {list(FLAP_INPUTS)}; "
-                                  f"got {list(acfg.inputs)}")
-            alloc = ConstrainedAllocator(b0, acfg, demand_space="actuator")
-        elif self.arch == "thesis-pinv":
-            # the thesis allocates the total demand: u = pinv(B) tau (5.9)
-            alloc = PseudoInverseAllocator(b0, load_allocation_config(), demand_space="virtual")
-            alloc.set_operating_point(np.zeros(4))
-        else:
-            alloc = None
-        eng = airframe.engine
-        ep = engine_params(eng)
-
-        def tmax(h: float) -> float:
-            _, _, rho, _ = isa(h)
-            return max_thrust(rho, ep)
-
-        act = airframe.actuators
-        self.ctrl = FlightController(
-            sched, airframe.mass_kg, eng.time_constant_s, tmax, allocator=alloc,
-            actuator_model=(act.natural_frequency_rad_s, act.damping)
-            if "d_rud" in sched.states else None, trim_feedforward=trim_feedforward)
+        self.ctrl = make_controller(sched, airframe, trim_feedforward)
         # the controller reads the air-mass velocity of guidance's capture in place
         self.ctrl.gust_ref = self.guidance.gust_ref
         self.resolver = None
@@ -119,7 +76,7 @@ class ControlChain:
     @property
     def output(self) -> np.ndarray:
         """Last output: six forces/moments (thesis-force) or five actuator commands."""
-        return self.ctrl.out if self.arch == "thesis-force" else self.ctrl.u_cmd
+        return self.ctrl.output
 
     def reset(self, u_now: np.ndarray) -> None:
         """Start from the actuator state ``u_now`` (5); the next compute() engages."""
@@ -194,5 +151,23 @@ class ControlChain:
         self.ctrl.compute(nav[NAV_X], nav[NAV_ALT], nav[NAV_MACH], self.x_ref, self.gamma,
                           nav[NAV_ALPHA], nav[NAV_BETA], nav[NAV_VT])
 
-    def allocate(self, dt: float) -> np.ndarray:
+    def allocate_commands(self, dt: float) -> np.ndarray:
+        """The allocation proper: the tick's outputs from :meth:`compute`'s demand
+        (:attr:`output`: actuator commands inside the limits, or the forces)."""
         return self.ctrl.allocate(dt)
+
+    def advance(self, dt: float) -> None:
+        """The controller's states over the tick, after :meth:`allocate_commands`:
+        the servo model and the engine-lag estimate from what was commanded, and
+        the integrators (held while their channel's demand is unmet)."""
+        self.ctrl.advance(dt)
+
+    def allocate(self, dt: float) -> np.ndarray:
+        """:meth:`allocate_commands` then :meth:`advance` (the allocator task's step).
+
+        Transitional: :mod:`flightsw.vehicle` binds this until it calls the two
+        steps itself; remove then.
+        """
+        out = self.ctrl.allocate(dt)
+        self.ctrl.advance(dt)
+        return out

@@ -35,6 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flightsw.control.schedule import B_ACT_INPUTS
+
 DEG = np.pi / 180.0
 
 # design-state indices in the 12-state thesis order
@@ -193,7 +195,7 @@ def force_design_model(lin, integrators: tuple[str, ...] = ()) -> DesignModel:
 
 
 def actuator_effectiveness(lin) -> np.ndarray:
-    """(5.13) in SI: 6x4, columns rudder, elevon L, elevon R per rad, throttle per unit."""
+    """(5.13) in SI: 6x4, columns :data:`B_ACT_INPUTS` (surfaces per rad, throttle per unit)."""
     Bact = np.array(lin.B_actuators, float).copy()
     Bact[:, :3] /= DEG  # linearisation reports per degree
     return Bact
@@ -271,7 +273,7 @@ def actuator_design_model(lin, engine_tau_s: float, integrators: tuple[str, ...]
     if gust_E is not None:
         A, B = augment_disturbance(A, B, np.asarray(gust_E, float), gust_tau_s)
         states = states + GUST_NAMES
-    return DesignModel(A, B, states, ("rudder", "elevon_left", "elevon_right", "throttle"))
+    return DesignModel(A, B, states, B_ACT_INPUTS)
 
 
 STATE12 = ("Xn", "Ye", "Ze", "U", "V", "W", "phi", "theta", "psi", "P", "Q", "R")

@@ -16,7 +16,7 @@ when the flight condition has moved. This does that:
   simply keeps the old gains in real time.
 
 The gains it returns replace the schedule's for the rest of the flight (until
-the next re-design); see :meth:`flightsw.control.controller.FlightController`.
+the next re-design); see :meth:`flightsw.control.base.ControllerBase.set_design`.
 """
 
 from __future__ import annotations

@@ -24,6 +24,12 @@ import numpy as np
 
 ARCHS = ("thesis-force", "thesis-pinv", "lq-alloc")
 
+#: rows of ``tau_trim``, ``B_act`` and ``D_flap``: body forces and moments
+AXES = ("X", "Y", "Z", "L", "M", "N")
+#: columns of ``B_act`` (the actuator design model's inputs, in this order);
+#: ``u_trim`` is in the contract order of all five (``src_common.state.ACT_NAMES``)
+B_ACT_INPUTS = ("rudder", "elevon_left", "elevon_right", "throttle")
+
 # The design (trims, linearisation, LQ) lives in flightsw.control.design and
 # needs the simulator and numba; this module must not, so that the flight
 # software can load and fly a built schedule without them. The old names stay
@@ -49,8 +55,9 @@ class GainSchedule:
     ``K[i, j]`` is the gain at ``alts[i]``, ``machs[j]``; ``x_trim`` (12,),
     ``u_trim`` (5: rudder, eL, eR, flap, throttle), ``tau_trim`` (6: the body
     forces and moments the controls and engine supply at trim), ``B_act``
-    (6x4, SI), ``D_flap`` (``flap_grid`` x 6: the loads the flap adds at each deflection
-    of ``flap_grid`` (rad) over flap zero, at the trim state: its real,
+    (6x4, SI; rows :data:`AXES`, columns :data:`B_ACT_INPUTS`), ``D_flap``
+    (``flap_grid`` x 6: the loads the flap adds at each deflection of
+    ``flap_grid`` (rad) over flap zero, at the trim state: its real,
     nonlinear effect, for an allocation that uses it as a secondary pitch
     effector) and the trim airspeed.
     """

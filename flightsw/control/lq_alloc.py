@@ -1,0 +1,357 @@
+"""``lq-alloc``: ours, the LQ designed on the actuators and a limit-aware allocator.
+
+The LQ is designed on the actuators (``du = -K e``) through the
+control-effectiveness matrix, with the engine lag as a design state and
+integral action on altitude and cross-track; the limit-aware allocator turns
+``u_trim + du`` into commands inside position and rate limits, and each
+integrator stops while its channel's demand is unmet (anti-windup).
+
+The LQ's inputs are the schedule's (:data:`flightsw.control.schedule.B_ACT_INPUTS`:
+rudder, elevon_left, elevon_right, throttle); the allocator's are those of
+``config/control/allocation.yaml`` (in the contract order), and the
+controller maps between the two, and to the five actuator commands, by name.
+
+Flap as a secondary pitch effector
+    With a five-input allocator (rudder, elevons, flap, throttle: the
+    ``flap-secondary`` variant of ``config/control/allocation.yaml``) the
+    split flap is a secondary pitch effector about its scheduled trim: the
+    allocator moves it only when the elevons' box binds. The LQ still sees
+    four inputs: its elevon commands are *virtual*, the real elevon plus the
+    symmetric elevon that gives the pitch moment the flap adds over its trim.
+    The flap's moment curve is far from linear (its slope at 30 deg is about
+    60 % of that at the 5 deg trim), so both the allocator and this conversion
+    use the scheduled load curve ``D_flap`` (:mod:`flightsw.control.flap_curve`):
+    each tick the flap's column is the curve's slope at the last flap command,
+    the demand is corrected by the tangent's offset from the curve there (so
+    the linear model is exact at the last command on every axis; the flap's
+    operating point and preferred position stay its trim), and the virtual
+    elevon carries the curve's moment at the new command,
+    ``(D_M(f) - D_M(f_trim)) / (B_eL[M] + B_eR[M])``. The virtual commands are
+    what the command-rate and servo states of the design carry (the flap has
+    the elevons' servo), so the design's state stays consistent with the pitch
+    moment actually commanded.
+
+Anti-windup
+    Per channel: the altitude integrator holds while the allocator leaves
+    longitudinal demand (X, Z or M) unmet, the cross-track integrator while
+    lateral demand (Y, L or N) is unmet; "unmet" is more than
+    ``unmet_threshold`` of the axis' typical magnitude (the allocator's axis
+    weight, ``config/control/allocation.yaml``). A saturated rudder does not
+    stop the altitude integrator, and a flap that carries the pitch moment but
+    not all the lift does.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from flightsw.control.allocation import (
+    AllocationConfig,
+    ConstrainedAllocator,
+    load_allocation_config,
+)
+from flightsw.control.base import ACT, G0, ControllerBase
+from flightsw.control.flap_curve import curve_at
+from flightsw.control.schedule import AXES, B_ACT_INPUTS, GainSchedule
+from src_common.config import ConfigError
+
+#: the surfaces with a servo model in the design (states d_rud, d_el, d_er), in its order
+SERVO_INPUTS = ("rudder", "elevon_left", "elevon_right")
+
+
+def allocation_config_for(schedule: GainSchedule) -> AllocationConfig:
+    """The allocation the schedule's weight set names (``allocation_variant``), checked.
+
+    Its inputs must be the LQ's (:data:`B_ACT_INPUTS`), or those and the flap
+    (the flap as secondary pitch effector); anything else is a
+    :class:`~src_common.config.ConfigError` naming the file and key.
+    """
+    from flightsw.control.weights import load_weights
+
+    name = schedule.meta.get("weights")
+    variant = None if name is None else load_weights(name).allocation_variant
+    cfg = load_allocation_config(variant=variant)
+    lq = set(B_ACT_INPUTS)
+    if set(cfg.inputs) not in (lq, lq | {"flap"}) or len(cfg.inputs) != len(set(cfg.inputs)):
+        key = "inputs" if variant is None else f"variants.{variant}.inputs"
+        raise ConfigError(cfg.source, key,
+                          f"the controller allocates {list(B_ACT_INPUTS)} or, with the flap "
+                          f"as secondary pitch effector, those and 'flap'; "
+                          f"got {list(cfg.inputs)}")
+    return cfg
+
+
+class LqAllocController(ControllerBase):
+    """Scheduled LQ on the actuators, limit-aware allocation, per-channel anti-windup.
+
+    Parameters
+    ----------
+    schedule
+        Gain schedule of ``lq-alloc`` (inputs :data:`B_ACT_INPUTS`).
+    allocator
+        A :class:`~flightsw.control.allocation.ConstrainedAllocator` in the
+        actuator space over the LQ's inputs, or those and the flap (then the
+        flap is a secondary pitch effector and the schedule must hold its load
+        curve ``D_flap``); :meth:`for_airframe` builds it.
+    mass_kg, engine_tau_s, thrust_max_fn
+        For the throttle feed-forward of climbs and descents and the engine-lag
+        state estimate. ``thrust_max_fn(alt)`` is the full-throttle thrust, N.
+    actuator_model
+        ``(natural frequency rad/s, damping)`` of the surfaces' servos, for
+        a design with servo states (``d_rud`` ...); None without.
+    """
+
+    def __init__(self, schedule: GainSchedule, allocator: ConstrainedAllocator,
+                 mass_kg: float, engine_tau_s: float, thrust_max_fn: Callable[[float], float],
+                 actuator_model: tuple[float, float] | None = None):
+        super().__init__(schedule)
+        lq = schedule.inputs
+        if tuple(lq) != B_ACT_INPUTS:
+            raise ValueError(f"the schedule's inputs must be {B_ACT_INPUTS} (the columns of "
+                             f"B_act); got {lq}")
+        cfg = allocator.config
+        names = cfg.inputs
+        if tuple(cfg.axes) != AXES:
+            raise ValueError(f"the allocator's axes must be {AXES} (the rows of B_act); "
+                             f"got {cfg.axes}")
+        self.flap_alloc = "flap" in names
+        if set(names) != set(lq) | ({"flap"} if self.flap_alloc else set()):
+            raise ValueError(f"the allocator's inputs must be {lq}, or those and 'flap'; "
+                             f"got {names}")
+        if self.flap_alloc and schedule.D_flap.size == 0:
+            raise ValueError("the schedule has no flap load curve (D_flap): rebuild it")
+        self.mass = mass_kg
+        self.tau_e = engine_tau_s
+        self.thrust_max = thrust_max_fn
+        self.allocator = allocator
+        # index maps, by name: LQ input j is allocator input _a_lq[j] and actuator
+        # _act_lq[j]; allocator input i is actuator _act_a[i]
+        self._a_lq = np.array([names.index(n) for n in lq], dtype=np.int64)
+        self._act_lq = np.array([ACT[n] for n in lq], dtype=np.int64)
+        self._act_a = np.array([ACT[n] for n in names], dtype=np.int64)
+        self._servo_lq = np.array([lq.index(n) for n in SERVO_INPUTS], dtype=np.int64)
+        self._servo_act = np.array([ACT[n] for n in SERVO_INPUTS], dtype=np.int64)
+        self._i_thr = lq.index("throttle")
+        self._i_el = lq.index("elevon_left")
+        self._i_er = lq.index("elevon_right")
+        self._thr = ACT["throttle"]
+        self._flap = ACT["flap"]
+        self._a_flap = names.index("flap") if self.flap_alloc else -1
+        self._m = AXES.index("M")
+        self._lon = np.array([cfg.axes.index(a) for a in ("X", "Z", "M") if a in cfg.axes],
+                             dtype=np.int64)
+        self._lat = np.array([cfg.axes.index(a) for a in ("Y", "L", "N") if a in cfg.axes],
+                             dtype=np.int64)
+        self._axis_w = cfg.axis_weight * (1.0 / cfg.unmet_threshold)
+        n_lq, n_a = len(lq), len(names)
+        self.du = np.zeros(n_lq)  # the LQ's command about trim, its input order
+        self._u_lq = np.zeros(n_lq)  # the LQ's inputs as commanded (virtual elevons)
+        self._u_alloc = np.zeros(n_a)  # the allocator's last real command, its order
+        self._B_alloc = np.zeros((6, n_a))  # effectiveness, allocator order
+        self._u0_alloc = np.zeros(n_a)  # operating point (trim), allocator order
+        self._du_alloc = np.zeros(n_a)
+        self._pref = np.zeros(n_a)
+        self._tau = np.zeros(6)
+        self._v_cmd = np.zeros(len(SERVO_INPUTS))  # servo model's input (virtual surfaces)
+        self.thr_est = 0.0  # engine-lag estimate: the throttle the engine has reached
+        self._thr_ff = 0.0
+        # flap as a secondary pitch effector (five-input allocator)
+        self.b_flap = np.zeros(6)  # the flap's column this tick (curve slope at its last command)
+        nf = schedule.flap_grid.size
+        self._fgrid = schedule.flap_grid
+        self._fcurve = np.zeros((nf, 6)) if nf else np.zeros((0, 6))
+        self._d_prev = np.zeros(6)
+        self._d_trim = np.zeros(6)
+        self._d_cmd = np.zeros(6)
+        # internal model of the second-order servos (position, rate) for the
+        # actuator states of the design; exact discretisation per tick
+        self.act_model = actuator_model
+        self.act = np.zeros((len(SERVO_INPUTS), 2))
+        self._act_phi = None
+        self._act_dt = None
+        # command-rate design: K gives the command rate from [x; last command]
+        self.has_cmd = "cmd_rudder" in schedule.states
+        self._cmd_e = np.zeros(n_lq)
+
+    @classmethod
+    def for_airframe(cls, schedule: GainSchedule, airframe) -> LqAllocController:
+        """With the schedule's allocation (:func:`allocation_config_for`) and the airframe's
+        mass, engine and servos."""
+        from src_common.atmosphere import isa
+        from src_common.engine import engine_params, max_thrust
+
+        acfg = allocation_config_for(schedule)
+        # set every tick from the schedule; the flap's from its load curve
+        b0 = np.zeros((6, acfg.n_inputs))
+        for j, name in enumerate(B_ACT_INPUTS):
+            b0[:, acfg.inputs.index(name)] = schedule.B_act[0, 0][:, j]
+        alloc = ConstrainedAllocator(b0, acfg, demand_space="actuator")
+        eng = airframe.engine
+        ep = engine_params(eng)
+
+        def tmax(h: float) -> float:
+            _, _, rho, _ = isa(h)
+            return max_thrust(rho, ep)
+
+        act = airframe.actuators
+        servo = ((act.natural_frequency_rad_s, act.damping) if "d_rud" in schedule.states
+                 else None)
+        return cls(schedule, alloc, airframe.mass_kg, eng.time_constant_s, tmax, servo)
+
+    def reset(self, u_now: np.ndarray) -> None:
+        super().reset(u_now)
+        np.take(u_now, self._act_lq, out=self._u_lq)
+        np.take(u_now, self._act_a, out=self._u_alloc)
+        np.take(u_now, self._servo_act, out=self._v_cmd)
+        self.thr_est = float(u_now[self._thr])
+        self.act[:, 0] = self._v_cmd
+        self.act[:, 1] = 0.0
+
+    # ------------------------------------------------------------ compute
+    def _lookup(self, alt: float, mach: float) -> None:
+        super()._lookup(alt, mach)
+        if self.flap_alloc:
+            self.s.lookup_flap_curve(alt, mach, self._fcurve)
+
+    def _model_states(self, alt: float, gamma_ref: float) -> int:
+        # throttle feed-forward for the flight-path angle: thrust changes by m g sin(gamma)
+        tmax = self.thrust_max(alt)
+        self._thr_ff = self.mass * G0 * math.sin(gamma_ref) / tmax if tmax > 0 else 0.0
+        e, ut = self.e, self.u_trim
+        e[12] = self.thr_est - (ut[self._thr] + self._thr_ff)
+        k = 13
+        if self.act_model is not None:
+            for j in range(len(SERVO_INPUTS)):
+                e[k] = self.act[j, 0] - ut[self._servo_act[j]]
+                e[k + 1] = self.act[j, 1]
+                k += 2
+        return k
+
+    def _command_states(self, k: int) -> None:
+        if not self.has_cmd:
+            return
+        # the command actually sent last tick (after the allocator's limits),
+        # about the trim and the throttle feed-forward
+        c, ut = self._cmd_e, self.u_trim
+        for j in range(c.shape[0]):
+            t = ut[self._act_lq[j]]
+            if j == self._i_thr:
+                t = t + self._thr_ff
+            c[j] = self._u_lq[j] - t
+        self.e[k:k + c.shape[0]] = c
+
+    # ----------------------------------------------------------- allocate
+    def allocate(self, dt: float) -> np.ndarray:
+        """The LQ's command ``u_trim + du`` inside the limits; returns ``u_cmd``."""
+        if self.has_cmd:
+            # out is the command rate: integrate it onto the last command
+            self.du[:] = self._cmd_e
+            self.du += dt * self.out
+        else:
+            self.du[:] = self.out
+        self.du[self._i_thr] += self._thr_ff
+        B = self._B_alloc
+        for j in range(self._a_lq.shape[0]):
+            B[:, self._a_lq[j]] = self.B_act[:, j]
+        np.take(self.u_trim, self._act_a, out=self._u0_alloc)
+        if self.flap_alloc:
+            a = self._allocate_flap(dt)
+        else:
+            al = self.allocator
+            al.set_effectiveness(B)
+            al.set_operating_point(self._u0_alloc)
+            np.put(self._du_alloc, self._a_lq, self.du)
+            a = al.allocate(self._du_alloc, self._u_alloc, dt)
+            self.u_cmd[self._flap] = self.u_trim[self._flap]  # the flap stays at its trim
+            np.take(a.u, self._a_lq, out=self._u_lq)
+        u = a.u
+        self._u_alloc[:] = u
+        np.put(self.u_cmd, self._act_a, u)
+        np.take(self._u_lq, self._servo_lq, out=self._v_cmd)
+        self.unmet[:] = a.unmet
+        self._unmet_flags(a.unmet)
+        return self.u_cmd
+
+    def _allocate_flap(self, dt: float):
+        """Five-input allocation: the flap picks up the pitch moment the elevons cannot."""
+        B, ut, bf = self._B_alloc, self.u_trim, self.b_flap
+        f_trim, f_prev = ut[self._flap], self._u_alloc[self._a_flap]
+        curve_at(self._fcurve, self._fgrid, f_trim, self._d_trim, None)
+        curve_at(self._fcurve, self._fgrid, f_prev, self._d_prev, bf)
+        B[:, self._a_flap] = bf
+        al = self.allocator
+        al.set_effectiveness(B)
+        al.set_operating_point(self._u0_alloc)
+        # the LQ's demand is the effect of its four (virtual) inputs; it asks
+        # nothing of the flap, which prefers its trim. The flap's real effect
+        # near its last command is D(f_prev) - D(f_trim) + B_f (f - f_prev)
+        # = B_f (f - f_trim) + r: the allocator is given tau - r, so its model
+        # is exact at f_prev on every axis and its unmet is the real one
+        tau = self._tau
+        np.dot(self.B_act, self.du, out=tau)
+        df = f_prev - f_trim
+        for r in range(6):
+            tau[r] -= self._d_prev[r] - self._d_trim[r] - bf[r] * df
+        p = self._pref
+        for j in range(self._a_lq.shape[0]):
+            p[self._a_lq[j]] = ut[self._act_lq[j]] + self.du[j]
+        p[self._a_flap] = f_trim
+        a = al.allocate_effect(tau, p, self._u_alloc, dt)
+        u = a.u
+        # the virtual elevons the LQ commanded in effect: real plus the
+        # symmetric elevon of the flap's real moment over its trim
+        curve_at(self._fcurve, self._fgrid, u[self._a_flap], self._d_cmd, None)
+        m = self._m
+        m_el = self.B_act[m, self._i_el] + self.B_act[m, self._i_er]
+        fe = (self._d_cmd[m] - self._d_trim[m]) / m_el if m_el != 0.0 else 0.0
+        np.take(u, self._a_lq, out=self._u_lq)
+        self._u_lq[self._i_el] += fe
+        self._u_lq[self._i_er] += fe
+        return a
+
+    def _unmet_flags(self, unmet: np.ndarray) -> None:
+        w = self._axis_w
+        lon = False
+        for i in self._lon:
+            if abs(unmet[i]) * w[i] > 1.0:
+                lon = True
+        lat = False
+        for i in self._lat:
+            if abs(unmet[i]) * w[i] > 1.0:
+                lat = True
+        self.hold_lon = lon
+        self.hold_lat = lat
+        self.saturated = lon or lat
+
+    # ------------------------------------------------------------ advance
+    def advance(self, dt: float) -> None:
+        """The servo model and the engine-lag estimate from what was commanded, then
+        the integrators (:meth:`ControllerBase.advance`)."""
+        if self.act_model is not None:
+            self._servo_step(dt)
+        # engine-lag estimate from what was commanded (exact first-order step)
+        thr = self.u_cmd[self._thr]
+        if self.tau_e > 0:
+            self.thr_est += (thr - self.thr_est) * (1.0 - math.exp(-dt / self.tau_e))
+        else:
+            self.thr_est = thr
+        super().advance(dt)
+
+    def _servo_step(self, dt: float) -> None:
+        if self._act_phi is None or self._act_dt != dt:
+            from flightsw.control.lq import zoh
+
+            wn, z = self.act_model
+            A = np.array([[0.0, 1.0], [-wn * wn, -2.0 * z * wn]])
+            B = np.array([[0.0], [wn * wn]])
+            self._act_phi, g = zoh(A, B, dt)
+            self._act_gam = g[:, 0].copy()
+            self._act_dt = dt
+        ph, g = self._act_phi, self._act_gam
+        for j in range(self.act.shape[0]):
+            p, v, c = self.act[j, 0], self.act[j, 1], self._v_cmd[j]
+            self.act[j, 0] = ph[0, 0] * p + ph[0, 1] * v + g[0] * c
+            self.act[j, 1] = ph[1, 0] * p + ph[1, 1] * v + g[1] * c
