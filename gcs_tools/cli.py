@@ -2,8 +2,9 @@
 
 Exit codes: 0 done; 1 the vehicle refused (command not accepted, mission or
 parameter rejected); 2 bad argument or file (nothing sent); 3 no vehicle or
-no answer (the link could not be opened, no heartbeat, a timeout). Progress
-and messages go to stderr, data (JSON, YAML, parameter lists) to stdout.
+no answer (the link could not be opened, no heartbeat, a timeout), or the
+``plot`` extra is missing. Progress and messages go to stderr, data (JSON,
+YAML, parameter lists) to stdout.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from typing import Any
 EXIT_OK = 0
 EXIT_REFUSED = 1
 EXIT_USAGE = 2
-EXIT_NO_VEHICLE = 3
+EXIT_UNAVAILABLE = 3
 PROG = "python -m gcs_tools"
 STATUS_PERIOD_S = 0.5
 LOG_PROGRESS_S = 5.0
@@ -437,7 +438,7 @@ def cmd_plot(a: argparse.Namespace) -> int:
         files = plot_tlog(a.file, a.out)
     except MissingMatplotlib as exc:
         say(str(exc))
-        return EXIT_NO_VEHICLE
+        return EXIT_UNAVAILABLE
     for f in files:
         print(f)
     return EXIT_OK
@@ -459,7 +460,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     except LinkError as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
-        return EXIT_NO_VEHICLE
+        return EXIT_UNAVAILABLE
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130

@@ -10,7 +10,7 @@ import pytest
 from gcs_fake_vehicle import FakeVehicle
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs_tools.cli import EXIT_NO_VEHICLE, EXIT_USAGE, main
+from gcs_tools.cli import EXIT_UNAVAILABLE, EXIT_USAGE, main
 from gcs_tools.link import Link, LinkError, UsageError, load_signing_key, parse_address
 
 
@@ -108,7 +108,7 @@ def test_no_vehicle_exits_3_with_one_line_within_the_timeout(capsys):
     rc = main(["--connect", f"udpout:127.0.0.1:{port}", "--timeout", "1", "arm"])
     took = time.monotonic() - t0
     err = capsys.readouterr().err.strip().splitlines()
-    assert rc == EXIT_NO_VEHICLE == 3
+    assert rc == EXIT_UNAVAILABLE == 3
     assert err[-1] == (f"python -m gcs_tools: no heartbeat from a vehicle on "
                        f"udpout:127.0.0.1:{port} within 1 s")
     assert "Traceback" not in "\n".join(err)
@@ -122,7 +122,7 @@ def test_command_without_ack_times_out(capsys):
         took = time.monotonic() - t0
         arms = [m for m in v.of_type("COMMAND_LONG")
                 if m.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM]
-    assert rc == EXIT_NO_VEHICLE
+    assert rc == EXIT_UNAVAILABLE
     assert "MAV_CMD_COMPONENT_ARM_DISARM: no COMMAND_ACK from vehicle 1 within 2 s" in \
         capsys.readouterr().err
     assert took < 3.5
@@ -162,11 +162,11 @@ def test_signing(tmp_path, capsys):
         assert main(c + ["--signing-key", str(good), "arm"]) == 0
         assert v.armed
         # udpout with a wrong key: the vehicle ignores our heartbeat, nothing comes back
-        assert main(c + ["--signing-key", str(wrong), "arm"]) == EXIT_NO_VEHICLE
+        assert main(c + ["--signing-key", str(wrong), "arm"]) == EXIT_UNAVAILABLE
         assert "nothing heard: a signing vehicle ignores a wrong key" in capsys.readouterr().err
         # without a key our unsigned command is ignored by the signing vehicle
         v.armed = False
-        assert main(c + ["arm"]) == EXIT_NO_VEHICLE
+        assert main(c + ["arm"]) == EXIT_UNAVAILABLE
         assert not v.armed
 
 
