@@ -1,13 +1,12 @@
 """NED position about a home point to WGS84 latitude, longitude and altitude.
 
-Flat earth on the WGS84 ellipsoid: the north and east offsets are divided by
-the meridian and prime-vertical radii of curvature at the home latitude (plus
-the altitude). The error grows with the square of the distance: along a
-meridian it is below 1e-4 of the offset within 100 km (the radius changes by
-about 1e-5 per km of latitude); east offsets follow the home parallel, not
-the great circle, so a 10 km east offset is placed within about 1 cm of the
-parallel, and the parallel lies about 10 km^2 * tan(lat) / (2 R) north of the
-great circle (8 m at 45 deg). docs/link.md, "Telemetry streams".
+The flat-earth NED offset is read as PX4's map projection reads a local
+position: a ground distance and an azimuth from home (azimuthal
+equidistant). The point at that distance and azimuth is found on the WGS84
+ellipsoid with Vincenty's direct formula (sub-millimetre), after the
+distance at the aircraft's altitude is scaled to the ellipsoid by Euler's
+radius of curvature in that azimuth. Altitude is home AMSL + up.
+docs/link.md, "Telemetry streams", gives the test numbers.
 """
 
 from __future__ import annotations
@@ -33,22 +32,63 @@ class GeoOrigin:
         w = 1.0 - WGS84_E2 * s * s
         object.__setattr__(self, "_rm", WGS84_A * (1.0 - WGS84_E2) / (w * math.sqrt(w)))
         object.__setattr__(self, "_rn", WGS84_A / math.sqrt(w))
-        object.__setattr__(self, "_cos", math.cos(math.radians(self.lat_deg)))
 
     def to_geodetic(self, north_m: float, east_m: float, up_m: float) -> tuple[float, float, float]:
-        """``(lat_deg, lon_deg, alt_m)`` of an NED offset (``up_m`` = -down)."""
-        lat = self.lat_deg + math.degrees(north_m / (self._rm + self.alt_m + up_m))
-        c = self._cos
-        lon = self.lon_deg
-        if c > 1e-9:
-            lon += math.degrees(east_m / ((self._rn + self.alt_m + up_m) * c))
-        lon = (lon + 180.0) % 360.0 - 180.0
-        return lat, lon, self.alt_m + up_m
+        """``(lat_deg, lon_deg, alt_m)`` of an NED offset (``up_m`` = -down).
 
-    def to_ned(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
-        """Inverse of :meth:`to_geodetic`: ``(north_m, east_m, down_m)``."""
-        up = alt_m - self.alt_m
-        north = math.radians(lat_deg - self.lat_deg) * (self._rm + alt_m)
-        dlon = (lon_deg - self.lon_deg + 180.0) % 360.0 - 180.0
-        east = math.radians(dlon) * (self._rn + alt_m) * self._cos
-        return north, east, -up
+        The horizontal offset is a distance and an azimuth from home
+        (azimuthal equidistant, as PX4's map projection); its point is found
+        on the ellipsoid by Vincenty's direct formula, the distance first
+        scaled from the altitude down to the ellipsoid.
+        """
+        h = self.alt_m + up_m
+        d = math.hypot(north_m, east_m)
+        if d == 0.0:
+            return self.lat_deg, self.lon_deg, h
+        ca, sa = north_m / d, east_m / d
+        r = 1.0 / (ca * ca / self._rm + sa * sa / self._rn)  # Euler's radius in that azimuth
+        d *= r / (r + h) if r + h > 0.0 else 1.0
+        lat, dlon = _vincenty_direct(math.radians(self.lat_deg), ca, sa, d)
+        lon = (self.lon_deg + math.degrees(dlon) + 180.0) % 360.0 - 180.0
+        return math.degrees(lat), lon, h
+
+
+_F = 1.0 / 298.257223563
+_B = WGS84_A * (1.0 - _F)
+
+
+def _vincenty_direct(phi1: float, cos_az: float, sin_az: float, s: float) -> tuple[float, float]:
+    """Latitude (rad) and longitude change (rad) at geodesic distance ``s`` (m)
+    from latitude ``phi1`` in the azimuth (cos, sin): Vincenty (1975), direct."""
+    a, b, f = WGS84_A, _B, _F
+    tu1 = (1.0 - f) * math.tan(phi1)
+    cu1 = 1.0 / math.sqrt(1.0 + tu1 * tu1)
+    su1 = tu1 * cu1
+    sigma1 = math.atan2(tu1, cos_az)
+    sin_alpha = cu1 * sin_az
+    cos2_alpha = 1.0 - sin_alpha * sin_alpha
+    u2 = cos2_alpha * (a * a - b * b) / (b * b)
+    big_a = 1.0 + u2 / 16384.0 * (4096.0 + u2 * (-768.0 + u2 * (320.0 - 175.0 * u2)))
+    big_b = u2 / 1024.0 * (256.0 + u2 * (-128.0 + u2 * (74.0 - 47.0 * u2)))
+    sigma = s / (b * big_a)
+    for _ in range(20):
+        c2sm = math.cos(2.0 * sigma1 + sigma)
+        ss, cs = math.sin(sigma), math.cos(sigma)
+        ds = big_b * ss * (c2sm + big_b / 4.0 * (cs * (-1.0 + 2.0 * c2sm * c2sm)
+                                                  - big_b / 6.0 * c2sm * (-3.0 + 4.0 * ss * ss)
+                                                  * (-3.0 + 4.0 * c2sm * c2sm)))
+        new = s / (b * big_a) + ds
+        if abs(new - sigma) < 1e-12:
+            sigma = new
+            break
+        sigma = new
+    c2sm = math.cos(2.0 * sigma1 + sigma)
+    ss, cs = math.sin(sigma), math.cos(sigma)
+    t = su1 * ss - cu1 * cs * cos_az
+    phi2 = math.atan2(su1 * cs + cu1 * ss * cos_az,
+                      (1.0 - f) * math.sqrt(sin_alpha * sin_alpha + t * t))
+    lam = math.atan2(ss * sin_az, cu1 * cs - su1 * ss * cos_az)
+    c = f / 16.0 * cos2_alpha * (4.0 + f * (4.0 - 3.0 * cos2_alpha))
+    dlon = lam - (1.0 - c) * f * sin_alpha * (
+        sigma + c * ss * (c2sm + c * cs * (-1.0 + 2.0 * c2sm * c2sm)))
+    return phi2, dlon
