@@ -240,9 +240,14 @@ class LinkService:
                 self.stats_local["services_missing"] += 1
             if services and ps_mod is None:
                 self.stats_local["services_missing"] += 1
+            enc = cfg.param_encoding
             if ps_mod is not None:
-                self.params = ps_mod.ParamService(port, self.send, params_config)
-            enc = getattr(self.params, "ENCODING", None) or cfg.param_encoding
+                table = (None if params_config is None
+                         else ps_mod.load_param_table(params_config))
+                self.params = ps_mod.ParamService(port, self.send, table,
+                                                  on_link_param=self._on_link_param,
+                                                  timeout_s=cfg.ticket_timeout_s)
+                enc = getattr(ps_mod, "ENCODING", None) or enc
             caps = CAP_BASE | PARAM_ENCODING_CAPS.get(enc, 0)
             self.ctx = StreamContext(
                 home=self.geo, in_air=ia, t0=self.t0, capabilities=caps, version=cfg.version,
@@ -295,6 +300,16 @@ class LinkService:
             chunks.append(b"")  # the end of a text that fills its last chunk
         for k, c in enumerate(chunks[:256]):
             self.send(self.mav.statustext_encode(severity, c, self._st_id, k), to)
+
+    def _on_link_param(self, name: str, value: float) -> str:
+        """The parameter service's ``apply: link`` rows: stream rates
+        (``key: link.yaml:link.streams.NAME``). "" when applied, else why not."""
+        row = next((r for r in getattr(self.params, "rows", ()) if r.get("name") == name), None)
+        key = str(row.get("key", "")) if row else ""
+        prefix = "link.yaml:link.streams."
+        if not key.startswith(prefix):
+            return f"{name}: not a parameter of the link"
+        return self.streams.set_rate(key[len(prefix):], float(value))
 
     def _link_quality(self) -> tuple[int, int]:
         s = self.transport.stats

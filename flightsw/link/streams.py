@@ -195,6 +195,19 @@ class Streams:
         self._next[msg_id] = t  # first one at the next poll
         return ""
 
+    def set_rate(self, name: str, hz: float) -> str:
+        """Set a stream's default rate (a ``SR_*`` parameter) and its current one; "" or why not."""
+        mid = MSG_ID.get(name)
+        if mid is None:
+            return f"no stream {name!r}"
+        if not (math.isfinite(hz) and 0.0 <= hz <= self.max_rate_hz):
+            return f"{name} rate must be 0..{self.max_rate_hz:g} Hz, got {hz:g}"
+        dt = 1.0 / hz if hz > 0 else 0.0
+        self.default_interval[mid] = dt
+        self.interval[mid] = dt
+        self._next[mid] = self.t
+        return ""
+
     def interval_us(self, msg_id: int) -> int:
         """MESSAGE_INTERVAL's value: us, -1 when off, 0 when not available."""
         if msg_id not in self._builders:

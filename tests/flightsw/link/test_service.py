@@ -183,3 +183,17 @@ def test_close_stops_polling():
     svc.close()
     svc.poll(1.0)
     assert svc.stats()["polls"] == 0
+
+
+def test_stream_rate_parameters_apply_to_the_streams(rig):
+    from types import SimpleNamespace
+
+    v, svc, st = rig
+    svc.params = SimpleNamespace(rows=[{"name": "SR_ATTITUDE",
+                                        "key": "link.yaml:link.streams.ATTITUDE"}],
+                                 handle=lambda *a: False, poll=lambda t: None)
+    assert svc._on_link_param("SR_ATTITUDE", 4.0) == ""
+    got = _run(svc, st, 0.0, 5.0)
+    assert _count(got, "ATTITUDE") == 20
+    assert "0..50 Hz" in svc._on_link_param("SR_ATTITUDE", 80.0)
+    assert "not a parameter of the link" in svc._on_link_param("LQ_Q_U", 1.0)
