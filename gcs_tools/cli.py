@@ -10,6 +10,7 @@ YAML, parameter lists) to stdout.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -296,8 +297,7 @@ def cmd_mission(a: argparse.Namespace) -> int:
         say(f"vehicle {link.target_system} has no mission (0 items); nothing written")
         return EXIT_OK
     if a.raw:
-        doc: Any = [vars(it) if not hasattr(it, "__dataclass_fields__")
-                    else {f: getattr(it, f) for f in it.__dataclass_fields__} for it in items]
+        doc: Any = [dataclasses.asdict(it) for it in items]
     else:
         try:
             doc = mission_items.items_to_mission(items, home, base)
