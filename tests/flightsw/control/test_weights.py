@@ -24,6 +24,7 @@ def test_unknown_allocation_variant_names_the_weight_set_key(tmp_path):
 
 def test_allocation_inputs_the_controller_cannot_fill_are_a_config_error(monkeypatch):
     import flightsw.control.allocation as allocation
+    import flightsw.control.lq_alloc as lq_alloc
     from flightsw.control.chain import ControlChain
     from flightsw.guidance import load_mission
     from flightsw.scenario import load_scenario, schedule_for
@@ -31,11 +32,12 @@ def test_allocation_inputs_the_controller_cannot_fill_are_a_config_error(monkeyp
 
     real = allocation.load_allocation_config
 
-    def reordered(name_or_path="allocation", variant=None):
+    def no_throttle(name_or_path="allocation", variant=None):
+        # the LQ commands the throttle: an allocation without it cannot carry that
         cfg = real(name_or_path, variant)
-        return dataclasses.replace(cfg, inputs=("flap",) + cfg.inputs[:4])
+        return dataclasses.replace(cfg, inputs=tuple(n for n in cfg.inputs if n != "throttle"))
 
-    monkeypatch.setattr(allocation, "load_allocation_config", reordered)
+    monkeypatch.setattr(lq_alloc, "load_allocation_config", no_throttle)
     scn = load_scenario("hold")
     af = load_airframe(scn.airframe)
     sched = schedule_for(af, "lq-alloc", scn.weights["lq-alloc"], scn.schedule_alts,
@@ -43,7 +45,7 @@ def test_allocation_inputs_the_controller_cannot_fill_are_a_config_error(monkeyp
     with pytest.raises(ConfigError) as exc:
         ControlChain(af, sched, load_mission(scn.mission))
     assert exc.value.key == "variants.flap-secondary.inputs"
-    assert "allocation.yaml" in str(exc.value)
+    assert "allocation.yaml" in str(exc.value) and "throttle" in str(exc.value)
 
 
 def test_anti_windup_is_per_channel():
