@@ -2,7 +2,9 @@
 #
 # Inputs: the thesis removes the flap from use at high speed (5.2) and
 # allocates rudder, both elevons and throttle; so does the actuator-input LQ
-# (flightsw/control/lq.py). Columns of B follow this order.
+# (flightsw/control/lq.py). Columns of B follow this order, which is the
+# actuator order of every interface (rudder, elevon_left, elevon_right, flap,
+# throttle; a subset keeps it: checked on load).
 inputs: [rudder, elevon_left, elevon_right, throttle]
 # Rows of B: body forces and moments, as (5.13).
 axes: [X, Y, Z, L, M, N]
@@ -65,7 +67,7 @@ variants:
   # beyond 15 deg produces almost nothing, and an allocator that believed the
   # linear slope out to 20 deg would report the demand met when it is not.
   flap-secondary:
-    inputs: [rudder, elevon_left, elevon_right, throttle, flap]
+    inputs: [rudder, elevon_left, elevon_right, flap, throttle]
     limits:
       elevon_left:  {min_deg: -15.0, max_deg: 15.0, rate_deg_s: 120.0}
       elevon_right: {min_deg: -15.0, max_deg: 15.0, rate_deg_s: 120.0}

@@ -200,6 +200,12 @@ def load_allocation_config(name_or_path: str | Path = "allocation",
         data = _overlay({k: v for k, v in data.items() if k != "variants"}, vs[variant])
     root = Section(data, path)
     inputs = _name_list(root, "inputs", ACT_NAMES)
+    contract = tuple(k for k in ACT_NAMES if k in inputs)
+    if inputs != contract:
+        key = (f"variants.{variant}.inputs" if variant is not None and "inputs" in vs[variant]
+               else "inputs")
+        raise ConfigError(path, key, f"inputs must follow the actuator order "
+                          f"{', '.join(ACT_NAMES)}: {list(contract)}, got {list(inputs)}")
     axes = _name_list(root, "axes", DEFAULT_AXES) if root.has("axes") else DEFAULT_AXES
     n = len(inputs)
 

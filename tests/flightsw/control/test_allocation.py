@@ -319,7 +319,8 @@ def test_flap_variant_config_is_the_elevons_effective_range(cfg5):
     from sim.aero.buildup import default_table_path
 
     act = load_airframe("default").actuators
-    assert cfg5.inputs == ("rudder", "elevon_left", "elevon_right", "throttle", "flap")
+    # the actuator order of every interface (src_common.state.ACT_NAMES)
+    assert cfg5.inputs == ("rudder", "elevon_left", "elevon_right", "flap", "throttle")
     f = cfg5.inputs.index("flap")
     assert cfg5.pos_min[f] == pytest.approx(act.flap_min_rad)
     assert cfg5.pos_max[f] == pytest.approx(act.flap_max_rad)
@@ -347,20 +348,50 @@ def test_unknown_variant_names_the_key():
 FLAP_DEG = np.array([-10.0, 0.0, -226.4, 0.0, -1.6 * 2 * 114.26, 0.0])
 
 
+#: the five inputs' positions in the allocator's vectors, by name
+RUD, EL, ER, FLAP, THR = 0, 1, 2, 3, 4
+#: per-degree surfaces, per-unit throttle (to write vectors in degrees)
+PER_DEG = np.array([DEG, DEG, DEG, DEG, 1.0])
+
+
+def _v5(rudder=0.0, elevon_left=0.0, elevon_right=0.0, flap=0.0, throttle=0.0):
+    return np.array([rudder, elevon_left, elevon_right, flap, throttle])
+
+
+def test_flap_test_vectors_are_in_the_configs_order(cfg5):
+    assert [cfg5.inputs.index(n) for n in ("rudder", "elevon_left", "elevon_right", "flap",
+                                           "throttle")] == [RUD, EL, ER, FLAP, THR]
+
+
+def test_inputs_out_of_the_actuator_order_name_the_key(tmp_path):
+    from src_common.config import config_dir
+    text = (config_dir() / "control" / "allocation.yaml").read_text()
+    old = "inputs: [rudder, elevon_left, elevon_right, flap, throttle]"
+    assert old in text
+    p = tmp_path / "bad.yaml"
+    p.write_text(text.replace(old, "inputs: [rudder, elevon_left, elevon_right, throttle, flap]"))
+    with pytest.raises(ConfigError) as exc:
+        load_allocation_config(p, variant="flap-secondary")
+    assert exc.value.key == "variants.flap-secondary.inputs" and str(p) in str(exc.value)
+    assert "rudder, elevon_left, elevon_right, flap, throttle" in str(exc.value)
+
+
 def _flap_alloc(cfg5):
     """(5.13) with the flap column above; the throttle's pitch moment set to zero
     so that the axial force is the throttle's alone (hand-solvable answers)."""
-    B5 = np.column_stack([B513, FLAP_DEG / DEG])
-    B5[4, 3] = 0.0
+    B5 = np.zeros((6, 5))
+    B5[:, [RUD, EL, ER, THR]] = B513  # (5.13)'s columns: rudder, eL, eR, throttle
+    B5[:, FLAP] = FLAP_DEG / DEG
+    B5[4, THR] = 0.0
     alloc = ConstrainedAllocator(B5, cfg5, demand_space="actuator")
-    u0 = np.array([0.0, 0.0, 0.0, 0.45, 5.0 * DEG])  # flap trimmed at 5 deg
+    u0 = _v5(throttle=0.45, flap=5.0 * DEG)  # flap trimmed at 5 deg
     alloc.set_operating_point(u0)
     return alloc, B5, u0
 
 
 def test_flap_stays_at_trim_while_the_elevons_suffice(cfg5):
     alloc, B5, u0 = _flap_alloc(cfg5)
-    du = np.array([1.0 * DEG, -8.0 * DEG, -6.0 * DEG, 0.02, 0.0])
+    du = _v5(1.0 * DEG, -8.0 * DEG, -6.0 * DEG, throttle=0.02)
     res = alloc.allocate(du, u0, 1.0)
     np.testing.assert_allclose(res.u, u0 + du, atol=1e-9)
     np.testing.assert_allclose(res.unmet, 0.0, atol=1e-6)
@@ -383,12 +414,12 @@ def test_flap_delivers_the_pitch_beyond_the_elevons_exactly(cfg5):
     # virtual symmetric elevon -21 deg: elevons at their -15 deg end, the flap
     # gives the other -6 deg of elevon: df = -6 / 1.6 = -3.75 deg (5 -> 1.25)
     alloc, B5, u0 = _flap_alloc(cfg5)
-    du = np.array([0.0, -21.0 * DEG, -21.0 * DEG, 0.0, 0.0])
+    du = _v5(elevon_left=-21.0 * DEG, elevon_right=-21.0 * DEG)
     res = alloc.allocate(du, u0, 1.0)
     df, dthr, z_unmet = _beyond(-21.0, -15.0)
     assert df == pytest.approx(-3.75)
-    np.testing.assert_allclose(res.u / np.array([DEG, DEG, DEG, 1.0, DEG]),
-                               [0.0, -15.0, -15.0, 0.45 + dthr, 5.0 + df], atol=1e-5)
+    np.testing.assert_allclose(res.u / PER_DEG, _v5(0.0, -15.0, -15.0, flap=5.0 + df,
+                                                    throttle=0.45 + dthr), atol=1e-5)
     ax = cfg5.axes
     expected = np.zeros(6)
     expected[ax.index("Z")] = z_unmet
@@ -397,26 +428,26 @@ def test_flap_delivers_the_pitch_beyond_the_elevons_exactly(cfg5):
     # to -11.2 deg and the flap (also 1.2 deg per tick) takes the -1.8 deg left
     alloc, B5, u0 = _flap_alloc(cfg5)
     up = u0.copy()
-    up[1:3] = -10.0 * DEG
-    du = np.array([0.0, -13.0 * DEG, -13.0 * DEG, 0.0, 0.0])
+    up[[EL, ER]] = -10.0 * DEG
+    du = _v5(elevon_left=-13.0 * DEG, elevon_right=-13.0 * DEG)
     res = alloc.allocate(du, up, 0.01)
     df, dthr, z_unmet = _beyond(-13.0, -11.2)
-    np.testing.assert_allclose(res.u[1:3] / DEG, [-11.2, -11.2], atol=1e-9)
-    np.testing.assert_allclose(res.u[4] / DEG, 5.0 + df, atol=1e-5)
+    np.testing.assert_allclose(res.u[[EL, ER]] / DEG, [-11.2, -11.2], atol=1e-9)
+    np.testing.assert_allclose(res.u[FLAP] / DEG, 5.0 + df, atol=1e-5)
     np.testing.assert_allclose(res.unmet[ax.index("M")], 0.0, atol=1e-2)
-    assert res.rate_limited[1] and res.rate_limited[2] and not res.saturated[4]
+    assert res.rate_limited[EL] and res.rate_limited[ER] and not res.saturated[FLAP]
 
 
 def test_beyond_elevons_and_flap_the_unmet_pitch_is_the_remainder(cfg5):
     # virtual -25 deg: elevons -15, flap to its 0 deg stop (-5 deg, worth -8 deg
     # of elevon): 2 deg of symmetric elevon's pitch moment is unmet
     alloc, B5, u0 = _flap_alloc(cfg5)
-    du = np.array([0.0, -25.0 * DEG, -25.0 * DEG, 0.0, 0.0])
+    du = _v5(elevon_left=-25.0 * DEG, elevon_right=-25.0 * DEG)
     res = alloc.allocate(du, u0, 1.0)
-    np.testing.assert_allclose(res.u[[1, 2, 4]] / DEG, [-15.0, -15.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(res.u[[EL, ER, FLAP]] / DEG, [-15.0, -15.0, 0.0], atol=1e-6)
     M = cfg5.axes.index("M")
     assert res.unmet[M] == pytest.approx(2 * 114.26 * 2.0, abs=1e-3)
-    assert res.status == STATUS_UNMET and res.saturated[4]
+    assert res.status == STATUS_UNMET and res.saturated[FLAP]
 
 
 def test_allocate_effect_is_the_actuator_solve_with_its_parts_given(cfg5):
@@ -424,9 +455,9 @@ def test_allocate_effect_is_the_actuator_solve_with_its_parts_given(cfg5):
     # explicitly, allocate_effect must return the same command, limits and all
     a1, B5, u0 = _flap_alloc(cfg5)
     a2, _, _ = _flap_alloc(cfg5)
-    for du_deg in ([1.0, -8.0, -6.0, 0.02, 0.0], [0.0, -21.0, -21.0, 0.0, 0.0],
-                   [5.0, 30.0, -30.0, 0.6, 0.0]):
-        du = np.array(du_deg) * np.array([DEG, DEG, DEG, 1.0, DEG])
+    for du_deg in (_v5(1.0, -8.0, -6.0, throttle=0.02), _v5(0.0, -21.0, -21.0),
+                   _v5(5.0, 30.0, -30.0, throttle=0.6)):
+        du = du_deg * PER_DEG
         r1 = a1.allocate(du, u0, 0.05)
         r2 = a2.allocate_effect(B5 @ du, u0 + du, u0, 0.05)
         np.testing.assert_allclose(r2.u, r1.u, atol=1e-12)
