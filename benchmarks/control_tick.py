@@ -74,7 +74,9 @@ def record_nav(scn, seconds: float, turbulence: str = "none",
         navs[k] = sim.nav
         chain.guide(sim.t)
         chain.compute(sim.nav)
-        sim.step(chain.allocate(scn.dt))
+        u = chain.allocate_commands(scn.dt)
+        chain.advance(scn.dt)
+        sim.step(u)
         if not np.all(np.isfinite(sim.nav)):
             n = k + 1
             break

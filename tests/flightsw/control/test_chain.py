@@ -86,7 +86,8 @@ def test_mode_changes_capture_the_state_before_engagement_and_the_reference_afte
     for k in range(1, 50):
         chain.guide(2.0 + k * dt)
         chain.compute(nav)
-        chain.allocate(dt)
+        chain.allocate_commands(dt)
+        chain.advance(dt)
     t = 2.0 + 50 * dt
     chain.guide(t)
     before = chain.x_ref.copy()

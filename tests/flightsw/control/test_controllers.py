@@ -105,7 +105,8 @@ def test_commands_are_in_the_actuator_order_whatever_the_allocators(hold):
     for k in range(5):
         chain.guide(k * scn.dt)
         chain.compute(_nav(xs, dz=-30.0))  # far off: the elevons' box binds
-        u = chain.allocate(scn.dt)
+        u = chain.allocate_commands(scn.dt)
+        chain.advance(scn.dt)
         got = ctrl.allocator.result.u
         for i, n in enumerate(names):
             assert u[ACT_NAMES.index(n)] == got[i], n
