@@ -91,7 +91,8 @@ def test_mavsdk_session_against_sitl(tmp_path):
             cwd=REPO, stdout=out, stderr=subprocess.STDOUT)
     lines: list[str] = []
     try:
-        timeouts = ms.Timeouts(discover_s=45.0, progress_s=20.0)
+        # the first leg is a 15 s (simulated) hold: lockstep runs at about 1-2x real time here
+        timeouts = ms.Timeouts(discover_s=45.0, progress_s=45.0)
         results = asyncio.run(ms.run_session(f"udpin://127.0.0.1:{port}", mission, PARAM,
                                              new_value, timeouts, say=lines.append))
     finally:
