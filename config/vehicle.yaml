@@ -89,3 +89,13 @@ health:
   # the hold's worst second: the aircraft held at its authority, not a gust.
   max_unmet_fraction: 0.2
   history: 64                   # events kept for the log and telemetry
+
+# -------------------------------------------------------------- ground_commands
+# flightsw/vehicle_port.py, docs/link.md: what the ground link's requests do.
+ground_commands:
+  # DO_CHANGE_ALTITUDE: the hold climbs or descends to the new altitude at this
+  # rate (the thesis' 500 ft/min descent, 6.2.2), slower for a change too short
+  # to reach it within the mission's smoothing limits.
+  climb_rate_m_s: 2.7
+  queue_length: 16      # requests waiting for the next tick; more are refused (busy)
+  max_per_tick: 4       # requests applied per control tick (the rest wait a tick)

@@ -63,7 +63,8 @@ RECORD_FIELDS: tuple[tuple[str, str, tuple[int, ...], object, tuple[str, ...] | 
     ("armed", "u1", (), "bool", None),
     ("nav_status", "u1", (), "enum", None),  # nav gate status code
     ("saturated", "u1", (), "bool", None),  # some allocator input held at a binding bound
-    ("_pad", "u1", (2,), "", None),  # to 528 bytes; always zero
+    ("mission_done", "u1", (), "bool", None),  # the loaded mission's last leg is over
+    ("_pad", "u1", (1,), "", None),  # to 528 bytes; always zero
 )
 
 RECORD_DTYPE = np.dtype([(n, t, s) if s else (n, t) for n, t, s, _, _ in RECORD_FIELDS])

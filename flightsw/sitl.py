@@ -228,6 +228,16 @@ def build_parser(prog: str | None = None) -> Parser:
     ap.add_argument("--cpu", default="auto", metavar="auto|none|N",
                     help="pin both processes to one CPU: auto (the idlest, lockstep only; "
                          "the default), none, or a CPU number")
+    ap.add_argument("--no-link", action="store_true",
+                    help="no MAVLink ground link (by default the vehicle listens on "
+                         "config/link.yaml's port and sends to its ground stations)")
+    ap.add_argument("--link-port", type=int_range(0, 65535), default=None, metavar="N",
+                    help="the ground link's local UDP port (0: any free port; default: "
+                         "config/link.yaml's, 14580)")
+    ap.add_argument("--gcs", action="append", default=None, metavar="HOST:PORT",
+                    help="a ground station to send to from the start (repeatable; "
+                         "replaces config/link.yaml's endpoints: QGroundControl on "
+                         "127.0.0.1:14550, API clients on 127.0.0.1:14540)")
     add_stats_argument(ap)
     return ap
 
@@ -240,6 +250,9 @@ class Plan(FlightPlan):
         self.duration = a.duration if a.duration is not None else self.mission.duration_s + 5.0
 
     def check_arguments(self, a: Any) -> None:
+        from flightsw.link.runner import check_link_arguments
+
+        self.link_cfg = None if a.no_link else check_link_arguments(a)
         if a.cpu not in ("auto", "none"):
             allowed = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
                 else []
@@ -319,7 +332,7 @@ def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
     from flightsw.hal.sitl import SitlHal
     from flightsw.vehicle import FlightApp
 
-    proc = hal = app = exe = stats = watch = None
+    proc = hal = app = exe = stats = watch = link = None
     refused: str | None = None
     flight_wall0 = None
     error: tuple[int, str] | None = None
@@ -353,6 +366,13 @@ def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
                 hal.connect()
             exe = Executive(hal, plan.exe_cfg)
             app.bind(exe)
+            if plan.link_cfg is not None:
+                from flightsw.link.runner import LinkRunner
+
+                link = LinkRunner(app, hal, plan.link_cfg)
+                link.bind(exe)
+                progress.say(f"ground link on udp {link.address_text}; sending to "
+                             f"{link.endpoints_text}")
             refused = engage(app)
             if refused is None:
                 gc.collect()
@@ -374,6 +394,8 @@ def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
         finally:
             flight_wall = time.monotonic() - flight_wall0 if flight_wall0 is not None else 0.0
             try:
+                if link is not None:
+                    link.close()
                 closed = close_flight(app, hal)  # outputs to failsafe, as on any stop
             finally:
                 sim_rc = _stop_server(proc)
@@ -394,6 +416,7 @@ def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
     summary, log_error = _summary(a, plan, app, hal, stats or {}, closed, stopped_by, refused,
                                   cpus, rt_error, qos_fd, wall0, flight_wall0, flight_wall,
                                   sim_rc, progress)
+    summary["link"] = link.summary() if link is not None else None
     write_summary(plan.out, summary)
     return exit_status(sig, summary, log_error, progress, plan.out,
                        sim_exited=stopped_by == "simulator exited")

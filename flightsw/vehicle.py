@@ -164,6 +164,17 @@ class FlightApp:
         self.t_mission = 0.0
         self._mission_done_sent = False
         self._active = False  # the chain flies (mission or hold)
+        # ground requests (flightsw.vehicle_port): the leg the next mission
+        # start begins with, the leg offset of the mission flown (record's
+        # `leg` counts the loaded mission's legs), the hold's targets
+        self._start_leg = 0
+        self._mission_cleared = False
+        self._leg_offset = 0
+        self._hold_alt: float | None = None
+        self._hold_spd: float | None = None
+        self._climb_rate = 0.0
+        self.port = None  # the ground link's port, once attach_link() made it
+        self.params = None
         self._status = self.commander.tick(0.0)
         # the tick's record, filled in place and published at the end of the tick
         flcfg = load_flightlog_config()
@@ -221,7 +232,8 @@ class FlightApp:
                           nav_age_s=hal.nav_age_s(), schedule=self.sched,
                           outputs_present=True, outputs_faulted=hal.faulted,
                           fault_reason=hal.failsafe_reason if hal.faulted else "",
-                          output_errors=hal.output_errors, mission=self.mission)
+                          output_errors=hal.output_errors,
+                          mission=self.mission if self.mission_loaded else None)
 
     def engage(self):
         """Arm through the commander (pre-arm checks first); returns its result.
@@ -303,6 +315,9 @@ class FlightApp:
         return float(self.nav[NAV_T]) if self.mission_clock_nav else t
 
     def commander_task(self, t: float) -> None:
+        port = self.port
+        if port is not None:
+            port.service(t)  # the ground's requests, between ticks, before the commander
         st = self._status = self.commander.tick(t)
         mode = st.mode
         active = mode == Mode.MISSION or mode == Mode.HOLD
@@ -326,14 +341,117 @@ class FlightApp:
         if mode == Mode.MISSION:
             self.mission_t0 = clock
             self._mission_done_sent = False
+            k = self._start_leg
+            self._leg_offset = k
+            self._hold_alt = self._hold_spd = None
+            # the loaded mission (a ground upload replaces it), from its leg k
+            self.chain.guidance.mission = self.mission.from_leg(k)
             self.chain.start_mission(clock, nav)
         elif mode == Mode.HOLD:
-            self.chain.enter_hold(clock, nav)
+            self._enter_hold(clock, nav)
         self._active = active
         if mode == Mode.STANDBY:
             hal.disarm()
         elif not hal.armed:
             hal.arm()
+
+    def _enter_hold(self, clock: float, nav) -> None:
+        if self._hold_alt is None and self._hold_spd is None:
+            self.chain.enter_hold(clock, nav)
+        else:
+            self.chain.enter_hold(clock, nav, altitude_m=self._hold_alt,
+                                  airspeed_m_s=self._hold_spd,
+                                  climb_rate_m_s=self._climb_rate)
+
+    # ------------------------------------------------- ground requests
+    # Called by the port's service() in the commander task (between ticks).
+    @property
+    def flying(self) -> bool:
+        """Armed and the chain flies (mission or hold)."""
+        return self._active and self._status.mode in (Mode.MISSION, Mode.HOLD)
+
+    def attach_link(self, sysid: int = 1):
+        """The port a ground link talks to (made once; its requests are served
+        in the commander task)."""
+        if self.port is None:
+            from flightsw.vehicle_params import VehicleParams
+            from flightsw.vehicle_port import VehicleLinkPort
+
+            self.params = VehicleParams(self)
+            self.port = VehicleLinkPort(self, sysid)
+        return self.port
+
+    def hold_targets(self) -> tuple[float | None, float | None]:
+        """The hold's ground-set altitude and airspeed targets (None: of entry)."""
+        return self._hold_alt, self._hold_spd
+
+    def request_hold_targets(self, t: float, altitude_m: float | None,
+                             airspeed_m_s: float | None, climb_rate_m_s: float) -> None:
+        """Hold at these targets: re-entered now in hold, or leaving the mission."""
+        self._hold_alt, self._hold_spd = altitude_m, airspeed_m_s
+        self._climb_rate = climb_rate_m_s
+        mode = self.commander.state.mode
+        if mode == Mode.HOLD and not self.commander.pending:
+            self._enter_hold(self._clock(t), None)
+        else:
+            self.commander.set_mode(t, Mode.HOLD)
+
+    def request_mode(self, t: float, mode: int, confirm: bool = False):
+        """The commander's set_mode with this vehicle's mission (a CommandResult);
+        ``confirm`` is needed for terminate."""
+        if mode == Mode.HOLD:
+            self._hold_alt = self._hold_spd = None
+        return self.commander.set_mode(t, mode, mission_ok=self.mission_loaded, confirm=confirm)
+
+    def _check_leg(self, leg: int) -> str:
+        if not self.mission_loaded:
+            return "no mission loaded (upload one)"
+        n = len(self.mission.legs)
+        return "" if 0 <= leg < n else f"leg {leg} does not exist (the mission has {n})"
+
+    def request_mission_start(self, t: float, leg: int) -> tuple[int, str]:
+        """Fly the loaded mission from ``leg`` (now, if already in mission)."""
+        from flightsw.commander import ResultCode
+
+        why = self._check_leg(leg)
+        if why:
+            return int(ResultCode.DENIED), f"mission start: {why}"
+        self._start_leg = leg
+        if self.commander.state.mode == Mode.MISSION and not self.commander.pending:
+            self._enter(t, Mode.MISSION, True)
+            return int(ResultCode.ACCEPTED), ""
+        r = self.commander.set_mode(t, Mode.MISSION, mission_ok=True)
+        return int(r.code), "" if r.accepted else f"mission start: {r.reason}"
+
+    def request_mission_leg(self, t: float, leg: int) -> tuple[int, str]:
+        """Jump to ``leg`` while flying the mission; else the leg the next start takes."""
+        from flightsw.commander import ResultCode
+
+        why = self._check_leg(leg)
+        if why:
+            return int(ResultCode.DENIED), f"set mission current: {why}"
+        if self.commander.state.mode == Mode.MISSION and not self.commander.pending:
+            return self.request_mission_start(t, leg)
+        self._start_leg = leg
+        return int(ResultCode.ACCEPTED), ""
+
+    @property
+    def mission_loaded(self) -> bool:
+        """A mission is loaded (a ground station's clear unloads it)."""
+        return not self._mission_cleared
+
+    def clear_mission(self) -> None:
+        """Unload the mission (MISSION_CLEAR_ALL): nothing to start until the next
+        upload; a mission that flies flies on (leave it with a mode change)."""
+        self._mission_cleared = True
+        self._start_leg = 0
+
+    def load_mission(self, mission) -> None:
+        """Replace the loaded mission (validated); a mission that flies flies on
+        until the next start."""
+        self.mission = mission
+        self._mission_cleared = False
+        self._start_leg = 0
 
     def guidance_task(self, t: float) -> None:
         if not self._active:
@@ -345,6 +463,7 @@ class FlightApp:
                 and self.chain.mission_done(clock)):
             # the last leg is over: hold from here
             self._mission_done_sent = True
+            self._start_leg = 0  # the next start flies the whole mission
             self.commander.mission_finished(t)
 
     def controller(self, t: float) -> None:
@@ -391,7 +510,9 @@ class FlightApp:
         r["saturated"] = ctrl.saturated
         r["nav_status"] = self.gate.status
         # the mission leg guidance flies (-1: not flying the mission)
-        r["leg"] = self._guide_ff[FF_LEG] if self._status.mode == Mode.MISSION else -1
+        r["leg"] = (self._guide_ff[FF_LEG] + self._leg_offset
+                    if self._status.mode == Mode.MISSION else -1)
+        r["mission_done"] = self._mission_done_sent  # until the next mission start
         r["health"] = self.health_word
         exe = self._exe
         if exe is not None:

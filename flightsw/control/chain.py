@@ -94,13 +94,14 @@ class ControlChain:
         self._engaged = True
         self.guide(t)
 
-    def enter_hold(self, t: float, nav: np.ndarray) -> None:
+    def enter_hold(self, t: float, nav: np.ndarray, **targets) -> None:
         """Hold altitude, airspeed and track of entry from guidance time ``t``.
 
         Between ticks; captured as in :meth:`start_mission`
-        (:meth:`flightsw.guidance.Guidance.enter_hold`).
+        (:meth:`flightsw.guidance.Guidance.enter_hold`, which also takes the
+        ground's ``targets``: ``altitude_m``, ``airspeed_m_s``, ``climb_rate_m_s``).
         """
-        self.guidance.enter_hold(t, None if self._engaged else nav)
+        self.guidance.enter_hold(t, None if self._engaged else nav, **targets)
         self._engaged = True
         self.guide(t)
 
