@@ -31,10 +31,12 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import concurrent.futures
 import contextlib
 import math
 import sys
-from collections.abc import AsyncIterator, Awaitable, Callable
+import threading
+from collections.abc import AsyncIterator, Awaitable, Callable, Coroutine
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -109,6 +111,35 @@ async def first_matching(stream: AsyncIterator[T], timeout_s: float, what: str,
     return await within(take(), timeout_s, what)
 
 
+class DaemonExecutor(concurrent.futures.ThreadPoolExecutor):
+    """Runs each blocking MAVSDK call on a daemon thread of its own.
+
+    MAVSDK's asyncio wrapper runs its blocking calls in the loop's default
+    executor, and a timeout here cannot stop them. Some never return when the
+    vehicle goes away mid-request (MAVSDK 4.1.0's ``get_param_float``, seen),
+    and the default executor's threads are joined when the loop and the
+    interpreter end: the program would hang after printing its result. Daemon
+    threads are not waited for.
+    """
+
+    def submit(self, fn, /, *args, **kwargs):  # noqa: D102
+        fut: concurrent.futures.Future = concurrent.futures.Future()
+
+        def work() -> None:
+            if not fut.set_running_or_notify_cancel():
+                return
+            try:
+                fut.set_result(fn(*args, **kwargs))
+            except BaseException as exc:  # handed to the awaiting coroutine
+                fut.set_exception(exc)
+
+        threading.Thread(target=work, name="mavsdk-call", daemon=True).start()
+        return fut
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:  # noqa: D102
+        return None
+
+
 @dataclass
 class Session:
     """A connected vehicle and the MAVSDK plugins of this session."""
@@ -180,6 +211,8 @@ async def exercise_param(s: Session, name: str, new_value: float | None = None) 
     p, to = s.param, s.timeouts.params_s
     allp = await within(p.get_all_params(), to, "PARAM_REQUEST_LIST")
     count = len(allp.float_params) + len(allp.int_params) + len(allp.custom_params)
+    if count == 0:  # MAVSDK answers a parameter download that timed out with no parameters
+        raise StepFailed("no parameters received (PARAM_REQUEST_LIST)")
     before = await within(p.get_param_float(name), to, f"PARAM_REQUEST_READ {name}")
     listed = {q.name: q.value for q in allp.float_params}
     if name in listed and np.float32(listed[name]) != np.float32(before):
@@ -321,14 +354,20 @@ def load_mission(path: str | Path) -> dict:
     return data
 
 
-async def guarded(name: str, step: Awaitable[StepResult]) -> StepResult:
-    """Run one step; a failed check, a timeout or a MAVSDK error is its FAIL line."""
+async def guarded(name: str, step: Coroutine[Any, Any, StepResult], s: Session) -> StepResult:
+    """Run one step; a failed check, a timeout or a MAVSDK error is its FAIL line
+    (which says so when the vehicle's heartbeat is gone too); not run at all
+    once the heartbeat is gone."""
+    if not await s.system.is_connected():
+        step.close()  # a coroutine never started
+        return StepResult(name, False, "not run (the vehicle's heartbeat is gone)")
     try:
         return await step
-    except StepFailed as exc:
-        return StepResult(name, False, str(exc))
-    except (MavsdkError, MissionItemError) as exc:
-        return StepResult(name, False, f"{type(exc).__name__}: {exc}")
+    except (StepFailed, MavsdkError, MissionItemError) as exc:
+        why = str(exc) if isinstance(exc, StepFailed) else f"{type(exc).__name__}: {exc}"
+        if not await s.system.is_connected():
+            why += "; the vehicle's heartbeat is gone"
+        return StepResult(name, False, why)
 
 
 async def run_session(url: str, mission: dict, param: str = DEFAULT_PARAM,
@@ -340,6 +379,7 @@ async def run_session(url: str, mission: dict, param: str = DEFAULT_PARAM,
     than tried.
     """
     timeouts = timeouts or Timeouts()
+    asyncio.get_running_loop().set_default_executor(DaemonExecutor(max_workers=1))
     results: list[StepResult] = []
 
     def record(r: StepResult) -> StepResult:
@@ -359,8 +399,8 @@ async def run_session(url: str, mission: dict, param: str = DEFAULT_PARAM,
                 "pause", why="no vehicle")
         return results
     try:
-        tel = record(await guarded("telemetry", read_telemetry(s)))
-        record(await guarded("params", exercise_param(s, param, param_value)))
+        tel = record(await guarded("telemetry", read_telemetry(s), s))
+        record(await guarded("params", exercise_param(s, param, param_value), s))
         sent: list[RawItem] = []
         if tel.ok:
             try:
@@ -368,23 +408,23 @@ async def run_session(url: str, mission: dict, param: str = DEFAULT_PARAM,
             except MissionItemError as exc:
                 record(StepResult("upload", False, f"mission: {exc}"))
             else:
-                record(await guarded("upload", upload(s, sent)))
+                record(await guarded("upload", upload(s, sent), s))
         else:
             skipped("upload", why="no home position")
         uploaded = any(r.name == "upload" and r.ok for r in results)
         if uploaded:
-            record(await guarded("download", download(s, sent)))
+            record(await guarded("download", download(s, sent), s))
         else:
             skipped("download", why="no upload")
-        armed = record(await guarded("arm", arm(s)))
+        armed = record(await guarded("arm", arm(s), s))
         if armed.ok and uploaded:
-            started = record(await guarded("start", start(s)))
+            started = record(await guarded("start", start(s), s))
         else:
             started = None
             skipped("start", why="not armed or no mission")
         if started is not None and started.ok:
-            record(await guarded("progress", watch_progress(s, len(sent))))
-            record(await guarded("pause", pause(s)))
+            record(await guarded("progress", watch_progress(s, len(sent)), s))
+            record(await guarded("pause", pause(s), s))
         else:
             skipped("progress", "pause", why="mission not started")
     finally:
