@@ -121,7 +121,7 @@ class ReplayHal:
 
 #: the vehicle's control chain, in the executive's order (config/executive.yaml)
 CHAIN_TASKS = ("nav_input", "commander", "guidance", "controller", "allocator",
-               "actuator_output")
+               "controller_update", "actuator_output")
 
 
 def _vehicle(scn, arch: str, ts, navs, log_dir):
@@ -141,7 +141,8 @@ def _vehicle(scn, arch: str, ts, navs, log_dir):
         raise SystemExit(f"control_tick: arming refused: {res.reason}")
     fns = {"nav_input": app.nav_input, "commander": app.commander_task,
            "guidance": app.guidance_task, "controller": app.controller,
-           "allocator": app.allocator, "actuator_output": app.actuator_output}
+           "allocator": app.allocator, "controller_update": app.controller_update,
+           "actuator_output": app.actuator_output}
     return app, hal, [fns[n] for n in CHAIN_TASKS]
 
 

@@ -42,7 +42,7 @@ def run_once(duration: float | None = None, keep: str | None = None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     stats_path = out / "executive_stats.json"
     cmd = [sys.executable, "-m", "flightsw", "sitl", "--lockstep", "--no-plots",
-           "--out", str(out), "--stats-json", str(stats_path)]
+           "--out", str(out), "--stats-json", str(stats_path), "--link-port", "0"]
     if duration is not None:
         cmd += ["--duration", str(duration)]
     load0 = os.getloadavg()

@@ -45,7 +45,8 @@ import tempfile
 import time
 from pathlib import Path
 
-CHAIN = ("nav_input", "commander", "guidance", "controller", "allocator", "actuator_output")
+CHAIN = ("nav_input", "commander", "guidance", "controller", "allocator", "controller_update",
+         "actuator_output")
 
 
 def probe_machine(seconds: float) -> dict:
@@ -76,7 +77,8 @@ def run(duration: float, keep: str | None = None, extra: list[str] | None = None
     out.mkdir(parents=True, exist_ok=True)
     stats_path = out / "executive_stats.json"
     cmd = [sys.executable, "-m", "flightsw", "sitl", "--realtime", "--duration", str(duration),
-           "--no-plots", "--out", str(out), "--stats-json", str(stats_path)] + (extra or [])
+           "--no-plots", "--out", str(out), "--stats-json", str(stats_path),
+           "--link-port", "0"] + (extra or [])
     load0 = os.getloadavg()
     ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     w0 = time.monotonic()

@@ -34,7 +34,8 @@ tasks:
   guidance:        {group: control, order: 2, budget_us: 1000.0}
   controller:      {group: control, order: 3, budget_us: 2000.0}
   allocator:       {group: control, order: 4, budget_us: 500.0}
-  actuator_output: {group: control, order: 5, budget_us: 500.0}
+  controller_update: {group: control, order: 5, budget_us: 200.0}
+  actuator_output: {group: control, order: 6, budget_us: 500.0}
   telemetry:       {group: telemetry, order: 0, budget_us: 2000.0, on_error: restart,
                     max_restarts: 3, restart_delay_s: 1.0, overrun_limit: 20}
   # every control tick's record from the ring to the flight log (flightsw/flightlog)

@@ -357,6 +357,13 @@ def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
                 app = FlightApp(hal, plan.cfg, plan.mission_arg, log_dir=plan.log_dir)
             with progress.step("warming up the control chain", "warmed up"):
                 app.warm_up()
+            if plan.link_cfg is not None:
+                # before connecting: in real time the nav must be fresh at the arm
+                from flightsw.link.runner import LinkRunner
+
+                link = LinkRunner(app, hal, plan.link_cfg)
+                progress.say(f"ground link on udp {link.address_text}; sending to "
+                             f"{link.endpoints_text}")
             with progress.step("starting the simulator", "simulator listening"):
                 proc = _spawn_server(a)
                 port = _wait_listening(proc, SERVER_START_TIMEOUT_S)
@@ -366,13 +373,8 @@ def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
                 hal.connect()
             exe = Executive(hal, plan.exe_cfg)
             app.bind(exe)
-            if plan.link_cfg is not None:
-                from flightsw.link.runner import LinkRunner
-
-                link = LinkRunner(app, hal, plan.link_cfg)
+            if link is not None:
                 link.bind(exe)
-                progress.say(f"ground link on udp {link.address_text}; sending to "
-                             f"{link.endpoints_text}")
             refused = engage(app)
             if refused is None:
                 gc.collect()

@@ -21,7 +21,10 @@ order every tick (``config/executive.yaml``):
 ``controller``
     the scheduled LQ demand;
 ``allocator``
-    commands inside the limits (servo and engine models, integrators);
+    commands inside the limits;
+``controller_update``
+    the controller's servo and engine-lag models and its integrators, from
+    what was commanded (each integrator held while its channel is unmet);
 ``actuator_output``
     the mode's outputs to the HAL, then the tick's record is published
     (:mod:`flightsw.record`): the one consistent snapshot that telemetry,
@@ -221,7 +224,8 @@ class FlightApp:
         for k in range(ticks):
             chain.guide(k * self.dt)
             chain.compute(nav)
-            chain.allocate(self.dt)
+            chain.allocate_commands(self.dt)
+            chain.advance(self.dt)
         chain.close()
 
     def prearm(self):
@@ -473,8 +477,14 @@ class FlightApp:
 
     def allocator(self, t: float) -> None:
         if self._active and not self.gate.hold_outputs:
-            self.chain.allocate(self.dt)
+            self.chain.allocate_commands(self.dt)
             self.unmet_count.add(self.chain.ctrl.saturated)
+
+    def controller_update(self, t: float) -> None:
+        # the controller's own models (servos, engine lag) and its integrators,
+        # from what the allocator commanded this tick
+        if self._active and not self.gate.hold_outputs:
+            self.chain.advance(self.dt)
 
     def actuator_output(self, t: float) -> None:
         hal = self.hal
@@ -550,6 +560,7 @@ class FlightApp:
         exe.bind("guidance", self.guidance_task)
         exe.bind("controller", self.controller)
         exe.bind("allocator", self.allocator)
+        exe.bind("controller_update", self.controller_update)
         exe.bind("actuator_output", self.actuator_output)
         exe.bind("telemetry", self.telemetry)
         exe.bind("flight_log", self.flight_log)

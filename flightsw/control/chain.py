@@ -162,13 +162,3 @@ class ControlChain:
         the servo model and the engine-lag estimate from what was commanded, and
         the integrators (held while their channel's demand is unmet)."""
         self.ctrl.advance(dt)
-
-    def allocate(self, dt: float) -> np.ndarray:
-        """:meth:`allocate_commands` then :meth:`advance` (the allocator task's step).
-
-        Transitional: :mod:`flightsw.vehicle` binds this until it calls the two
-        steps itself; remove then.
-        """
-        out = self.ctrl.allocate(dt)
-        self.ctrl.advance(dt)
-        return out

@@ -30,7 +30,8 @@ def test_control_tick_json_keys(capsys):
     for k in ("mean_us", "p50_us", "p99_us", "max_us"):
         assert r[k] > 0.0
     assert set(r["archs"]["lq-alloc"]["stages"]) == {
-        "nav_input", "commander", "guidance", "controller", "allocator", "actuator_output"}
+        "nav_input", "commander", "guidance", "controller", "allocator", "controller_update",
+        "actuator_output"}
     assert r["archs"]["lq-alloc"]["flight_log_drain"]["max_us"] > 0.0
 
 

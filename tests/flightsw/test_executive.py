@@ -120,7 +120,8 @@ def test_default_config_loads():
     assert c.base_rate_hz > 0
     # the vehicle's chain: the commander applies mode changes right after nav input
     assert [t.name for t in c.tasks if t.group == "control"] == [
-        "nav_input", "commander", "guidance", "controller", "allocator", "actuator_output"]
+        "nav_input", "commander", "guidance", "controller", "allocator", "controller_update",
+        "actuator_output"]
 
 
 def test_rates_and_chain_order_in_lockstep():

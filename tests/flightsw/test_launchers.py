@@ -587,7 +587,8 @@ def test_short_lockstep_flight_summary(tmp_path, capfd, monkeypatch):
 
     monkeypatch.setattr(sitl, "flight_summary", with_a_diverged_figure)
     out = tmp_path / "out"
-    rc = sitl.main(["--duration", "3", "--out", str(out), "--no-plots", "--progress", "0.5"])
+    rc = sitl.main(["--duration", "3", "--out", str(out), "--no-plots", "--progress", "0.5",
+                    "--link-port", "0"])
     err = capfd.readouterr().err
     assert rc == 0, err
     for step in ("building the flight software", "warming up", "starting the simulator",
@@ -625,7 +626,7 @@ def test_short_lockstep_flight_summary(tmp_path, capfd, monkeypatch):
 
 def _sitl_process(out, *extra):
     return subprocess.Popen([PY, "-m", "flightsw", "sitl", "--out", str(out), "--no-plots",
-                             "--progress", "1", *extra], stdout=subprocess.PIPE,
+                             "--progress", "1", "--link-port", "0", *extra], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=REPO)
 
 
@@ -711,7 +712,8 @@ def test_simulator_that_does_not_start_is_one_line(tmp_path, capsys, monkeypatch
                                 text=True)
 
     monkeypatch.setattr(sitl, "_spawn_server", spawn)
-    assert sitl.main(["--duration", "2", "--out", str(tmp_path), "--no-plots"]) == 3
+    assert sitl.main(["--duration", "2", "--out", str(tmp_path), "--no-plots",
+                      "--link-port", "0"]) == 3
     err = capsys.readouterr().err
     assert "Traceback" not in err
     assert ("flightsw sitl: the simulator (python -m sim serve) exited with code 2 (its "

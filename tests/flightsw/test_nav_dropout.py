@@ -187,7 +187,7 @@ def test_nav_frozen_mid_flight_in_sitl(tmp_path):
     out = tmp_path / "sitl"
     freeze = 4.0
     rc = main(["--duration", "6", "--freeze-nav-at", str(freeze), "--out", str(out),
-               "--no-plots"])
+               "--no-plots", "--link-port", "0"])
     summary = json.loads((out / "summary.json").read_text())
     r = read_log(out).records
     cfg = load_navgate_config()

@@ -33,7 +33,7 @@ def _cfg():
 def _sitl_flight(tmp_path, name):
     out = tmp_path / name
     rc = main(["--duration", str(DURATION), "--turbulence", "light", "--seed", str(SEED),
-               "--out", str(out), "--no-plots"])
+               "--out", str(out), "--no-plots", "--link-port", "0"])
     assert rc == 0
     return read_log(out).records, json.loads((out / "summary.json").read_text())
 

@@ -47,7 +47,7 @@ def test_mission_end_enters_hold_still_flying_60_s_later(tmp_path):
     out = tmp_path / "sitl"
     mission = _short_mission(tmp_path, 10.0)
     rc = main(["--mission", str(mission), "--duration", "75", "--out", str(out),
-               "--no-plots"])
+               "--no-plots", "--link-port", "0"])
     assert rc == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["final_mode"] == "hold" and summary["failsafe_during_flight"] is False
@@ -71,7 +71,7 @@ def test_mission_end_enters_hold_still_flying_60_s_later(tmp_path):
 def test_sigkill_during_a_realtime_flight_loses_at_most_one_second(tmp_path):
     out = tmp_path / "rt"
     cmd = [sys.executable, "-m", "flightsw", "sitl", "--realtime", "--duration", "60",
-           "--out", str(out), "--no-plots", "--progress", "0"]
+           "--out", str(out), "--no-plots", "--progress", "0", "--link-port", "0"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True)
     sim_pid = None
