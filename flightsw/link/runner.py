@@ -71,7 +71,9 @@ class LinkRunner:
         from flightsw.link.service import LinkService
 
         self.hal = hal
-        self.inline = bool(hal.lockstep)
+        # decided at bind(): a SITL HAL learns lockstep or real time from the
+        # simulator when it connects, after the link is built
+        self.inline = True
         port = app.attach_link(cfg.system_id)
         try:
             self.service = LinkService(port, cfg, hal.time_s())
@@ -95,6 +97,7 @@ class LinkRunner:
 
     def bind(self, exe: Any) -> None:
         """Bind the executive's ``link`` task (and start the thread in real time)."""
+        self.inline = bool(self.hal.lockstep)
         exe.bind("link", self.task, reset=self._restart)
         if not self.inline:
             self._start_thread()
