@@ -17,6 +17,8 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from flightsw.launch import Parser  # one-line errors naming the argument (exit 2), help as written
+
 EXIT_OK = 0
 EXIT_REFUSED = 1
 EXIT_USAGE = 2
@@ -40,17 +42,6 @@ examples:
 udpout:HOST:PORT sends to the vehicle and it answers. Default {default}
 (or $GCS_CONNECT). Exit codes: 0 done, 1 refused by the vehicle, 2 bad
 argument or file, 3 no vehicle or no answer."""
-
-
-class Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (exit 2) and help kept as written."""
-
-    def __init__(self, *args: Any, **kwargs: Any):
-        kwargs.setdefault("formatter_class", argparse.RawDescriptionHelpFormatter)
-        super().__init__(*args, **kwargs)
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(EXIT_USAGE, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 
 def _positive(text: str) -> float:
