@@ -6,8 +6,9 @@ after ``retry_timeout_s`` -> ``MISSION_ACK``), download
 each ``MISSION_REQUEST_INT``, also on the deprecated ``MISSION_REQUEST``),
 clear (``MISSION_CLEAR_ALL``), ``MISSION_SET_CURRENT``, ``MISSION_CURRENT``
 (periodic and at every leg change) and ``MISSION_ITEM_REACHED`` (when the
-record's ``leg`` advances past a leg). Only ``MAV_MISSION_TYPE_MISSION``:
-fence and rally are answered ``MAV_MISSION_UNSUPPORTED``.
+record's ``leg`` advances past a leg). Only ``MAV_MISSION_TYPE_MISSION`` is
+stored: a fence or rally list is empty (``MISSION_COUNT`` 0), an empty upload
+or a clear of them is accepted, one with items is ``MAV_MISSION_UNSUPPORTED``.
 
 A mission is accepted whole or not at all: the items are mapped to a mission
 dict (:func:`src_common.mission_items.items_to_mission`, every item checked),
@@ -192,7 +193,7 @@ class MissionService:
             return True
         if mtype != M.MAV_MISSION_TYPE_MISSION and not (
                 kind == "MISSION_CLEAR_ALL" and mtype == M.MAV_MISSION_TYPE_ALL):
-            self._ack(sender, src, M.MAV_MISSION_UNSUPPORTED, mtype)
+            self._other_type(kind, msg, sender, src, mtype)
             return True
         if kind == "MISSION_COUNT":
             self._count(int(msg.count), t, sender, src)
@@ -214,6 +215,19 @@ class MissionService:
         else:  # MISSION_CLEAR_ALL
             self._clear(t, sender, src, mtype)
         return True
+
+    def _other_type(self, kind: str, msg: Any, sender: Any, src: tuple[int, int],
+                    mtype: int) -> None:
+        """Fence and rally: this vehicle has none and stores none. Asked for its
+        list it says so (MISSION_COUNT 0: MAVSDK waits for a count and ignores an
+        ACK there); an empty upload or a clear is accepted (nothing to keep); an
+        upload with items is UNSUPPORTED."""
+        if kind == "MISSION_REQUEST_LIST":
+            self._send(M.MAVLink_mission_count_message(src[0], src[1], 0, mtype), to=sender)
+        elif kind == "MISSION_CLEAR_ALL" or (kind == "MISSION_COUNT" and int(msg.count) == 0):
+            self._ack(sender, src, M.MAV_MISSION_ACCEPTED, mtype)
+        else:
+            self._ack(sender, src, M.MAV_MISSION_UNSUPPORTED, mtype)
 
     # ------------------------------------------------------------ upload
     def _busy(self) -> bool:

@@ -171,14 +171,23 @@ def test_vehicle_refusing_the_load_is_denied_and_slow_load_is_an_error(link):
 
 
 @pytest.mark.parametrize("mtype", [M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_RALLY])
-def test_fence_and_rally_are_unsupported(link, mtype):
+def test_fence_and_rally_are_empty_and_an_upload_with_items_unsupported(link, mtype):
     _, w, svc = link
-    for msg in (M.MAVLink_mission_count_message(1, 1, 3, mtype),
-                M.MAVLink_mission_request_list_message(1, 1, mtype),
+    assert svc.handle(w.to_vehicle(M.MAVLink_mission_count_message(1, 1, 3, mtype)), 0.0, GCS)
+    (ack,) = w.take("MISSION_ACK")
+    assert ack.type == M.MAV_MISSION_UNSUPPORTED and ack.mission_type == mtype
+    # none stored: the list is empty, in the type asked for
+    assert svc.handle(w.to_vehicle(M.MAVLink_mission_request_list_message(1, 1, mtype)), 0.0,
+                      GCS)
+    (count,) = w.take("MISSION_COUNT")
+    assert count.count == 0 and count.mission_type == mtype
+    # an empty upload and a clear change nothing: accepted
+    for msg in (M.MAVLink_mission_count_message(1, 1, 0, mtype),
                 M.MAVLink_mission_clear_all_message(1, 1, mtype)):
         assert svc.handle(w.to_vehicle(msg), 0.0, GCS)
         (ack,) = w.take("MISSION_ACK")
-        assert ack.type == M.MAV_MISSION_UNSUPPORTED and ack.mission_type == mtype
+        assert ack.type == M.MAV_MISSION_ACCEPTED and ack.mission_type == mtype
+    assert len(download(w, svc)) == 3  # the mission itself untouched
 
 
 def test_lost_requests_are_repeated_then_the_upload_is_cancelled(link):
