@@ -8,7 +8,10 @@ Modes (``MODE_NAMES`` is the contract for logs and telemetry)::
     terminate  the flight-termination output set from config (latched)
 
 Armed means "not in standby": arming enters ``mission`` or ``hold``, and the
-only way back to ``standby`` is a disarm. Every command returns a
+only way back to ``standby`` is a disarm. In ``standby`` a mode change to
+``mission`` or ``hold`` selects the mode the next arm engages (a ground
+station's "start mission" sets the mode, then arms); the selection is not a
+transition, and an arm or a disarm clears it. Every command returns a
 :class:`CommandResult` whose code has the value of MAVLink's ``MAV_RESULT``.
 
 Nothing here does I/O or reads a clock: time ``t`` is an argument of every
@@ -122,6 +125,9 @@ class CommanderState:
     failsafe: FailsafeAction = FailsafeAction.NONE
     failsafe_reason: str = ""
     cause: str = "startup"
+    #: in standby: the mode the next arm engages, selected by set_mode
+    #: (STANDBY: none selected, the configured ``on_arm``)
+    arm_mode: Mode = Mode.STANDBY
 
     @property
     def armed(self) -> bool:
@@ -270,7 +276,6 @@ R_IN_AIR = CommandResult(False, _TMP, "in the air: use a forced disarm")
 R_TERMINATE_LATCHED = CommandResult(
     False, _DEN, "terminate is latched: only a disarm on the ground leaves it")
 R_STANDBY_BY_DISARM = CommandResult(False, _DEN, "standby only by disarm")
-R_NOT_ARMED = CommandResult(False, _TMP, "not armed: arm first")
 R_NO_MISSION = CommandResult(False, _TMP, "no valid mission loaded")
 R_NEEDS_CONFIRM = CommandResult(False, _DEN, "terminate needs confirm")
 R_NOT_IN_MISSION = CommandResult(False, _DEN, "not in mission mode")
@@ -395,7 +400,8 @@ class Commander:
                 return CommandResult(False, _DEN,
                                      f"failsafe terminate in force ({cur.failsafe_reason})")
             mode = Mode.HOLD
-            if (self.cfg.on_arm == Mode.MISSION and prearm.passed("mission_valid")
+            want = cur.arm_mode if cur.arm_mode != Mode.STANDBY else self.cfg.on_arm
+            if (want == Mode.MISSION and prearm.passed("mission_valid")
                     and cur.failsafe == FailsafeAction.NONE):
                 mode = Mode.MISSION
             reason = f"armed: {MODE_NAMES[mode]}"
@@ -452,7 +458,7 @@ class Commander:
                     return R_NEEDS_CONFIRM
                 reason = "terminate commanded"
             elif cur.mode == Mode.STANDBY:
-                return R_NOT_ARMED
+                return self._select_arm_mode(mode, mission_ok)
             elif mode == Mode.MISSION:
                 if not mission_ok:
                     return R_NO_MISSION
@@ -465,6 +471,16 @@ class Commander:
                 reason = "hold commanded"
             self._queue_change(t, mode, Cause.COMMAND, reason)
             return CommandResult(True, _ACC, reason)
+
+    def _select_arm_mode(self, mode: Mode, mission_ok: bool) -> CommandResult:
+        """In standby: ``mode`` (mission or hold) is what the next arm engages
+        (caller holds the lock). Not a transition: nothing is queued."""
+        if mode == Mode.MISSION and not mission_ok:
+            return R_NO_MISSION
+        self._next = replace(self._next, arm_mode=mode)
+        if not self._queue:
+            self._state = self._next
+        return CommandResult(True, _ACC, f"{MODE_NAMES[mode]} selected: arming engages it")
 
     def mission_finished(self, t: float) -> CommandResult:
         """The mission's last leg ended: ``mission`` -> ``hold`` (never a disarm)."""

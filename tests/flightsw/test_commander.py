@@ -184,9 +184,7 @@ def test_disarm_when_disarmed_changes_nothing():
 def test_set_mode_refusals():
     c = make()
     cases = [
-        (dict(mode=HOLD), ResultCode.TEMPORARILY_REJECTED, "not armed: arm first"),
-        (dict(mode=MISSION, mission_ok=True), ResultCode.TEMPORARILY_REJECTED,
-         "not armed: arm first"),
+        (dict(mode=MISSION), ResultCode.TEMPORARILY_REJECTED, "no valid mission loaded"),
         (dict(mode=TERMINATE), ResultCode.DENIED, "terminate needs confirm"),
         (dict(mode=7), ResultCode.UNSUPPORTED, "unknown mode 7"),
         (dict(mode=STANDBY), ResultCode.ACCEPTED, "already in standby"),
@@ -488,3 +486,33 @@ def test_config_missing_section(tmp_path):
     p.write_text("prearm: {}\n")
     with pytest.raises(ConfigError, match="key 'commander': missing section"):
         load_commander_config(p)
+
+
+def test_a_mode_set_in_standby_is_what_the_next_arm_engages():
+    # QGroundControl's "start mission": set the mode, then arm
+    c = make(on_arm="hold")
+    r = c.set_mode(0.0, MISSION, mission_ok=True)
+    assert (r.accepted, r.code, r.reason) == (True, ResultCode.ACCEPTED,
+                                              "mission selected: arming engages it")
+    assert c.mode == STANDBY and not c.pending and c.state.arm_mode == MISSION
+    assert c.last_seq == 0  # a selection is not a transition
+    assert c.arm(1.0, ALL_OK).reason == "armed: mission"
+    c.tick(1.0)
+    assert c.mode == MISSION and c.state.arm_mode == STANDBY  # the arm used it up
+    # hold selected over on_arm mission; a disarm clears a selection
+    c = make(on_arm="mission")
+    assert c.set_mode(0.0, HOLD).accepted
+    assert c.arm(1.0, ALL_OK).reason == "armed: hold"
+    c.tick(1.0)
+    assert c.mode == HOLD
+    assert c.disarm(2.0, in_air=False).accepted
+    c.tick(2.0)
+    assert c.state.arm_mode == STANDBY
+    assert c.arm(3.0, ALL_OK).reason == "armed: mission"  # on_arm again
+
+
+def test_a_selected_mission_still_needs_a_valid_mission_and_no_failsafe_at_the_arm():
+    c = make(on_arm="hold")
+    assert c.set_mode(0.0, MISSION, mission_ok=True).accepted
+    r = c.arm(1.0, report({"mission_valid": "no mission loaded"}, required=("nav_valid",)))
+    assert r.reason == "armed: hold"
