@@ -51,12 +51,30 @@ def _port_set(app, v: float) -> str:
     return ""
 
 
+def _lq_get(key: str, scale: float = 1.0) -> Callable[[Any], float]:
+    return lambda app: float(app.lq_maximum(key)) / scale
+
+
+def _lq_set(key: str, scale: float = 1.0) -> Callable[[Any, float], str]:
+    def set_(app, v: float) -> str:
+        return app.set_lq_maximum(key, float(v) * scale)
+    return set_
+
+
+_DEG = 3.141592653589793 / 180.0
+_LQ = "control/lq.yaml:sets.ours."
+
 #: config key -> (read, apply). apply returns "" or why it refused.
 HANDLERS: dict[str, tuple[Callable[[Any], float], Callable[[Any, float], str]]] = {
     "vehicle.yaml:navgate.stale_s": (_gate_get("stale_s"), _set_gate("stale_s")),
     "vehicle.yaml:navgate.coast_s": (_gate_get("coast_s"), _set_gate("coast_s")),
     "vehicle.yaml:navgate.timeout_s": (_gate_get("timeout_s"), _set_gate("timeout_s")),
     "vehicle.yaml:ground_commands.climb_rate_m_s": (_port_get, _port_set),
+    # the LQ's Bryson maxima, of the weight set the vehicle flies
+    _LQ + "max_position_m[2]": (_lq_get("alt_m"), _lq_set("alt_m")),
+    _LQ + "max_position_m[1]": (_lq_get("xtrack_m"), _lq_set("xtrack_m")),
+    _LQ + "integrators.alt": (_lq_get("alt_integral"), _lq_set("alt_integral")),
+    _LQ + "max_inputs.elevon_deg": (_lq_get("elevon_rad", _DEG), _lq_set("elevon_rad", _DEG)),
 }
 
 

@@ -125,6 +125,14 @@ class ControlChain:
             latency_s=sec.float("latency_s", 0.4, min=0.0), lockstep=lockstep)
         return self.resolver
 
+    def redesign(self, maxima: dict[str, float], lockstep: bool) -> None:
+        """Fly gains designed with these Bryson maxima (the ground's LQ parameters):
+        the online re-design (started here if it is not on) designs at the
+        current condition from the next tick, off the control path, and again
+        as the condition moves."""
+        r = self.resolver if self.resolver is not None else self.enable_resolver(lockstep)
+        r.request(maxima)
+
     def close(self) -> None:
         if self.resolver is not None:
             self.resolver.close()

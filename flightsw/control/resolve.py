@@ -43,7 +43,8 @@ class Design:
 
 
 def _design_job(airframe_source: str, arch: str, weights_name: str, dt: float,
-                actuators: str, alt: float, mach: float) -> Design:
+                actuators: str, alt: float, mach: float,
+                maxima: dict[str, float] | None = None) -> Design:
     # runs in the worker process
     from flightsw.control.lq import actuator_effectiveness
     from flightsw.control.schedule import _stability_margin, design_point, trim_control_forces
@@ -51,8 +52,10 @@ def _design_job(airframe_source: str, arch: str, weights_name: str, dt: float,
     from src_common.config import load_airframe
 
     af = load_airframe(airframe_source)
-    K, trim, lin, model = design_point(af, arch, load_weights(weights_name), alt, mach, dt,
-                                       actuators)
+    w = load_weights(weights_name)
+    if maxima:
+        w = w.with_maxima(maxima)
+    K, trim, lin, model = design_point(af, arch, w, alt, mach, dt, actuators)
     return Design(alt, mach, K, np.asarray(trim.x0, float), np.asarray(trim.u0, float),
                   trim_control_forces(af, trim), actuator_effectiveness(lin),
                   _stability_margin(model, K, dt) < 0)
@@ -88,6 +91,10 @@ class OnlineResolver:
         self._ref_alt = float("nan")
         self._ref_mach = float("nan")
         self.started = False
+        #: Bryson maxima changed from the weight set's (the ground's LQ
+        #: parameters, :meth:`DesignWeights.with_maxima`); every design uses them
+        self.maxima: dict[str, float] = {}
+        self._asked = False  # a design is asked for now (request()), whatever the trigger
         self.current: Design | None = None
         self.designs = 0
         self.skipped = 0
@@ -122,14 +129,24 @@ class OnlineResolver:
             self.current = d
             self.designs += 1
             return d
-        if abs(alt - self._ref_alt) > self.d_alt or abs(mach - self._ref_mach) > self.d_mach:
+        if (self._asked or abs(alt - self._ref_alt) > self.d_alt
+                or abs(mach - self._ref_mach) > self.d_mach):
             if self._pool is None:
                 self.start(alt, mach)
+            self._asked = False
             self._ref_alt = alt
             self._ref_mach = mach
-            self._job = self._pool.submit(_design_job, *self._args, alt, mach)
+            self._job = self._pool.submit(_design_job, *self._args, alt, mach,
+                                          dict(self.maxima))
             self._due = t + self.latency
         return None
+
+    def request(self, maxima: dict[str, float]) -> None:
+        """Design with these Bryson maxima from now on, the first at the next
+        :meth:`update` (a job already running finishes with the old ones and
+        is followed by the new one)."""
+        self.maxima = dict(maxima)
+        self._asked = True
 
     def close(self) -> None:
         if self._pool is not None:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +36,28 @@ class DesignWeights:
     # a variant of config/control/allocation.yaml (``variants``) the controller
     # allocates with, e.g. "flap-secondary"; None: the plain allocation
     allocation_variant: str | None = None
+
+    def with_maxima(self, changes: dict[str, float]) -> DesignWeights:
+        """A copy with some Bryson maxima changed (SI; the ground's LQ parameters).
+
+        Keys: ``alt_m`` and ``xtrack_m`` (position maxima), ``alt_integral`` (the
+        altitude integrator's, m s), ``elevon_rad`` (both elevons' input maximum).
+        """
+        sm, im = self.state_max.copy(), self.input_max.copy()
+        for key, v in changes.items():
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{key}: a Bryson maximum must be finite and > 0, got {v}")
+            if key == "alt_m":
+                sm[2] = v
+            elif key == "xtrack_m":
+                sm[1] = v
+            elif key == "alt_integral" and "alt" in self.integrators:
+                sm[sm.size - len(self.integrators) + self.integrators.index("alt")] = v
+            elif key == "elevon_rad" and self.model == "actuator":
+                im[1] = im[2] = v
+            else:
+                raise ValueError(f"{key}: not a maximum of weight set {self.name!r}")
+        return replace(self, state_max=sm, input_max=im)
 
     def state_max_for(self, with_actuators: bool) -> np.ndarray:
         """Bryson maxima in design-state order (12, [thr], [actuators], integrals, [gust]).

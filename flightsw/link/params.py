@@ -63,9 +63,15 @@ def _config_value(ref: str, path: str, key: str) -> float:
         raise ConfigError(path, key, f"expected file.yaml:section.key, got {ref!r}")
     data: Any = load_yaml(config_dir() / fname)
     for part in dotted.split("."):
-        if not isinstance(data, dict) or part not in data:
-            raise ConfigError(path, key, f"{ref}: no key {part!r} in config/{fname}")
-        data = data[part]
+        name, br, idx = part.partition("[")  # a list element: key[i]
+        if not isinstance(data, dict) or name not in data:
+            raise ConfigError(path, key, f"{ref}: no key {name!r} in config/{fname}")
+        data = data[name]
+        if br:
+            i = idx.rstrip("]")
+            if not (i.isdigit() and isinstance(data, list) and int(i) < len(data)):
+                raise ConfigError(path, key, f"{ref}: no element [{i}] of {name!r}")
+            data = data[int(i)]
     if isinstance(data, bool) or not isinstance(data, (int, float)):
         raise ConfigError(path, key, f"{ref} is {data!r}, not a number")
     return float(data)

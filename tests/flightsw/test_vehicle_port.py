@@ -145,3 +145,37 @@ def test_unknown_requests_are_unsupported_and_events_are_reported():
     assert any("mission -> hold" in s for s in texts)
     assert port.events_since(seq) == (seq, [])
     app.close()
+
+
+def test_an_lq_weight_parameter_redesigns_the_gain_off_the_control_path():
+    from flightsw.control.schedule import design_point
+    from flightsw.control.weights import load_weights
+    from src_common.config import load_airframe
+
+    app, exe, port, sim = _flying_hold()
+    assert app.params.values()["LQ_MAX_ALT"] == pytest.approx(0.1)  # ours-gust's 0.1 m
+    t = port.submit("set_param", name="LQ_MAX_ALT", value=0.05)
+    _fly(exe, 0.02)
+    assert t.result == ResultCode.ACCEPTED, t.reason
+    assert app.params.values()["LQ_MAX_ALT"] == 0.05
+    r = app.chain.resolver
+    _fly(exe, 2.0)  # the design's latency (lockstep: deterministic)
+    assert r.designs == 1 and app.chain.ctrl.redesigned
+    d = r.current
+    # the gain flown is the design with the new maximum at that condition
+    w = load_weights(app.spec.weights).with_maxima({"alt_m": 0.05})
+    K, *_ = design_point(load_airframe(app.spec.airframe), "lq-alloc", w, d.alt, d.mach,
+                         app.dt, app.spec.actuators)
+    np.testing.assert_array_equal(app.chain.ctrl.K, K)
+    # a tighter altitude maximum weighs the altitude error 4x more: a larger gain on it
+    K0, *_ = design_point(load_airframe(app.spec.airframe), "lq-alloc",
+                          load_weights(app.spec.weights), d.alt, d.mach, app.dt,
+                          app.spec.actuators)
+    assert np.abs(K[:, 2]).max() > np.abs(K0[:, 2]).max()
+    h0 = float(sim.nav[NAV_ALT])
+    _fly(exe, 10.0)
+    assert app.mode == Mode.HOLD and abs(float(sim.nav[NAV_ALT]) - h0) < 0.5
+    t = port.submit("set_param", name="LQ_MAX_ALT", value=0.0)
+    _fly(exe, 0.02)
+    assert t.result == ResultCode.DENIED
+    app.close()
