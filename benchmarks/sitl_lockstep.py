@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/sitl_lockstep.py [--json] [--duration S] [--repeat N]
+    python benchmarks/sitl_lockstep.py [--json] [--duration S] [--repeat N] [--no-link]
 
 Runs ``python -m flightsw sitl --lockstep`` (the simulator, ``python -m sim
 serve``, as its own process; the executive with the control chain on the SITL
@@ -37,12 +37,15 @@ import time
 from pathlib import Path
 
 
-def run_once(duration: float | None = None, keep: str | None = None) -> dict:
+def run_once(duration: float | None = None, keep: str | None = None,
+             link: bool = True) -> dict:
     out = Path(keep) if keep else Path(tempfile.mkdtemp(prefix="sitl_ls_"))
     out.mkdir(parents=True, exist_ok=True)
     stats_path = out / "executive_stats.json"
     cmd = [sys.executable, "-m", "flightsw", "sitl", "--lockstep", "--no-plots",
-           "--out", str(out), "--stats-json", str(stats_path), "--link-port", "0"]
+           "--out", str(out), "--stats-json", str(stats_path)]
+    # the ground link as the default flight has it (on a private port), or not
+    cmd += ["--link-port", "0"] if link else ["--no-link"]
     if duration is not None:
         cmd += ["--duration", str(duration)]
     load0 = os.getloadavg()
@@ -100,8 +103,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=None, help="s (default: the mission)")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--keep", metavar="DIR", default=None)
+    ap.add_argument("--no-link", action="store_true",
+                    help="fly without the ground link (the default flight has it)")
     a = ap.parse_args(argv)
-    runs = [run_once(a.duration, a.keep) for _ in range(max(1, a.repeat))]
+    runs = [run_once(a.duration, a.keep, not a.no_link) for _ in range(max(1, a.repeat))]
     r = max(runs, key=lambda x: x["realtime_factor"])
     r["factors"] = [x["realtime_factor"] for x in runs]
     if a.json:

@@ -20,10 +20,11 @@ groups:
   telemetry: {rate_hz: 20.0, mode: auto, offset: 1}
   flight_log: {rate_hz: 10.0, mode: auto, offset: 2}
   health: {rate_hz: 1.0, mode: auto, offset: 3}
-  # the MAVLink ground link (flightsw/link, docs/link.md): inline every tick in
-  # lockstep (deterministic); in real time the link runs on a thread of its own
-  # woken by its socket, and this task only checks that thread in
-  link: {rate_hz: 100.0, mode: inline}
+  # the MAVLink ground link (flightsw/link, docs/link.md): inline every other
+  # tick in lockstep (deterministic; 50 Hz is the fastest stream rate allowed);
+  # in real time the link runs on a thread of its own woken by its socket, and
+  # this task only checks that thread in
+  link: {rate_hz: 50.0, mode: inline, offset: 1}
 tasks:
   # budget_us: time budget; a run over it is an overrun.
   # on_error: isolate (disable for good) | restart (reset hook, re-enable

@@ -61,3 +61,4 @@ link:
     max_items: 500             # a larger MISSION_COUNT is answered NO_SPACE
     current_interval_s: 1.0    # MISSION_CURRENT period (and at every leg change)
     load_timeout_s: 1.0        # the vehicle not done loading the mission within this: ERROR
+    track_interval_s: 0.1      # the flown leg read from the record this often (ITEM_REACHED latency)

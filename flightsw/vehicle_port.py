@@ -159,7 +159,8 @@ class VehicleLinkPort:
         from flightsw.commander import Cause
 
         app = self.app
-        for tr in app.commander.events_since(self._cmd_seq):
+        com = app.commander
+        for tr in (com.events_since(self._cmd_seq) if com.last_seq != self._cmd_seq else ()):
             self._cmd_seq = tr.seq
             sev = SEV_INFO
             if tr.to_mode == Mode.TERMINATE:

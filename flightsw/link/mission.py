@@ -72,18 +72,22 @@ class MissionConfig:
     max_items: int             # a larger MISSION_COUNT is answered NO_SPACE
     current_interval_s: float  # MISSION_CURRENT period (also sent at every leg change)
     load_timeout_s: float      # the vehicle not done loading within this: ACK ERROR
+    #: how often the flown leg is read from the record (MISSION_ITEM_REACHED and
+    #: MISSION_CURRENT at a leg change come at most this late)
+    track_interval_s: float = 0.1
 
     @classmethod
     def from_section(cls, sec: Section) -> MissionConfig:
         """Read and validate the section (errors name the file and the key)."""
         sec.only(("retry_timeout_s", "transfer_timeout_s", "max_items",
-                  "current_interval_s", "load_timeout_s"))
+                  "current_interval_s", "load_timeout_s", "track_interval_s"))
         retry = sec.float("retry_timeout_s", positive=True)
         return cls(retry_timeout_s=retry,
                    transfer_timeout_s=sec.float("transfer_timeout_s", min=retry),
                    max_items=sec.int("max_items", min=2),
                    current_interval_s=sec.float("current_interval_s", positive=True),
-                   load_timeout_s=sec.float("load_timeout_s", positive=True))
+                   load_timeout_s=sec.float("load_timeout_s", positive=True),
+                   track_interval_s=sec.float("track_interval_s", min=0.0))
 
 
 @dataclass
@@ -151,6 +155,7 @@ class MissionService:
         self._rec = np.zeros((), dtype=RECORD_DTYPE)
         self._leg = -1
         self._t_current = -math.inf
+        self._t_track = -math.inf
         self.counters = {"uploads_accepted": 0, "uploads_refused": 0, "ignored": 0}
 
     # ------------------------------------------------------------ mapping for the commands
@@ -382,6 +387,10 @@ class MissionService:
         self._track(t)
 
     def _track(self, t: float) -> None:
+        if t - self._t_track < self.cfg.track_interval_s and t - self._t_current < \
+                self.cfg.current_interval_s:
+            return  # the record is read at most every track_interval_s
+        self._t_track = t
         if self.port.latest(self._rec):
             leg = int(self._rec["leg"])
         else:

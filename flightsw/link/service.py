@@ -334,13 +334,18 @@ class LinkService:
         tr.expire_peers(t)
         self.commands.poll(t)
         self._events()
-        seq = self.port.latest(self._rec)
+        st = self.streams
+        # the newest record only when a message needs it (the streams run at
+        # up to 50 Hz; the link may poll every tick)
+        seq = 0
+        if not st.have_record or st.any_due(t):
+            seq = self.port.latest(self._rec)
         if seq and seq != self._rec_seq:
             self._rec_seq = seq
-            self.streams.update(self._rec, t)
+            st.update(self._rec, t)
         else:
-            self.streams.update(None, t)
-        for mid in self.streams.due(t):
+            st.update(None, t)
+        for mid in st.due(t):
             m = self.streams.build(mid)
             if m is not None:
                 self.send(m)

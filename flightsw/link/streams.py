@@ -215,6 +215,14 @@ class Streams:
         dt = self.interval[msg_id]
         return int(round(dt * 1e6)) if dt > 0 else -1
 
+    def any_due(self, t: float) -> bool:
+        """Some stream is due at ``t`` (nothing rescheduled)."""
+        nxt, iv = self._next, self.interval
+        for mid in self._order:
+            if iv[mid] > 0.0 and t + 1e-9 >= nxt[mid]:
+                return True
+        return False
+
     def due(self, t: float) -> list[int]:
         """Message ids due at ``t`` (and reschedule them)."""
         out = []
