@@ -177,6 +177,7 @@ class FlightApp:
         self._hold_spd: float | None = None
         self._climb_rate = 0.0
         self._lq_maxima: dict[str, float] = {}  # Bryson maxima set by the ground
+        self._weights = None  # the flown weight set, once asked for
         self.port = None  # the ground link's port, once attach_link() made it
         self.params = None
         self._status = self.commander.tick(0.0)
@@ -391,25 +392,29 @@ class FlightApp:
         designed): keys of :meth:`DesignWeights.with_maxima`."""
         if key in self._lq_maxima:
             return self._lq_maxima[key]
-        from flightsw.control.weights import load_weights
-
-        w = load_weights(self.spec.weights)
+        w = self._flown_weights()
         ints = w.integrators
         return {"alt_m": w.state_max[2], "xtrack_m": w.state_max[1],
                 "alt_integral": (w.state_max[w.state_max.size - len(ints) + ints.index("alt")]
                                  if "alt" in ints else float("nan")),
                 "elevon_rad": w.input_max[1]}[key]
 
+    def _flown_weights(self):
+        """The weight set the schedule was designed with (loaded once)."""
+        if self._weights is None:
+            from flightsw.control.weights import load_weights
+
+            self._weights = load_weights(self.spec.weights)
+        return self._weights
+
     def set_lq_maximum(self, key: str, value: float) -> str:
         """Re-design the gains with this Bryson maximum (off the control path); ""
         or why not."""
-        from flightsw.control.weights import load_weights
-
         if self.arch != "lq-alloc":
             return f"the {self.arch} architecture flies fixed thesis gains"
         new = dict(self._lq_maxima, **{key: value})
         try:
-            load_weights(self.spec.weights).with_maxima(new)  # refuses what cannot apply
+            self._flown_weights().with_maxima(new)  # refuses what cannot apply
         except ValueError as e:
             return str(e)
         self._lq_maxima = new
