@@ -25,9 +25,9 @@ turn                    ``NAV_LOITER_TURNS`` centred on the turn:
 ======================  ======================================================
 
 Every leg is one NAV item (:func:`leg_item_seqs` gives their seqs); DO items
-set what the next NAV items fly with. Positions: flat earth about
-:class:`Home` with the WGS84 meridian and prime-vertical radii at the home
-latitude plus the point's AMSL altitude (as the link's telemetry); altitudes
+set what the next NAV items fly with. Positions: the link's projection
+about :class:`Home` (:mod:`src_common.geo`: distance and azimuth from home on
+WGS84, at the point's AMSL altitude), as the telemetry reports the aircraft; altitudes
 in ``MAV_FRAME_GLOBAL_RELATIVE_ALT`` are the mission's altitudes (the NED
 origin is at Home). Item positions follow the ideal path (no transition
 blends); they place the legs on a map and are checked for consistency, the
@@ -45,6 +45,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from src_common.geo import GeoOrigin
 
 # MAVLink values (common.xml); plain ints so that this module needs no pymavlink.
 MAV_CMD_NAV_WAYPOINT = 16
@@ -68,11 +70,6 @@ _AMSL_FRAMES = (MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT)
 _RELATIVE_FRAMES = (MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 _NAV_FRAMES = _AMSL_FRAMES + _RELATIVE_FRAMES
 _DO_FRAMES = (MAV_FRAME_MISSION,) + _NAV_FRAMES
-
-#: WGS84 ellipsoid
-WGS84_A = 6378137.0
-WGS84_F = 1.0 / 298.257223563
-WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
 
 #: Resolution to which values derived from item geometry are recovered (a
 #: value given to this resolution round-trips exactly). Values carried in a
@@ -136,38 +133,27 @@ class MissionItemError(ValueError):
 
 # ---------------------------------------------------------------- geometry
 
-def _radii(lat_deg: float) -> tuple[float, float]:
-    """Meridian and prime-vertical radii of curvature (m) at ``lat_deg``."""
-    s = math.sin(lat_deg * _DEG)
-    w = 1.0 - WGS84_E2 * s * s
-    return WGS84_A * (1.0 - WGS84_E2) / w ** 1.5, WGS84_A / math.sqrt(w)
-
-
 def ned_to_latlon(home: Home, north_m: float, east_m: float,
                   alt_m: float = 0.0) -> tuple[int, int]:
-    """Flat-earth NED offset about ``home`` to (lat, lon) in degE7 (rounded).
+    """NED offset about ``home`` to (lat, lon) in degE7 (rounded), ``alt_m`` above Home.
 
-    ``alt_m`` is the point's altitude above Home: the offsets are arcs at its
-    AMSL altitude (the radii of curvature plus ``home.alt_m + alt_m``), as the
-    link's telemetry places the aircraft (flightsw/link/geo.py).
+    The link's projection (:class:`src_common.geo.GeoOrigin`: a distance and an
+    azimuth from home, on WGS84 at the point's altitude), so the items lie on
+    the track the aircraft's telemetry reports.
     """
-    rm, rn = _radii(home.lat_deg)
-    up = home.alt_m + alt_m
-    lat = home.lat_deg + north_m / (rm + up) / _DEG
-    lon = home.lon_deg + east_m / ((rn + up) * math.cos(home.lat_deg * _DEG)) / _DEG
-    lon = (lon + 180.0) % 360.0 - 180.0
+    lat, lon, _ = _origin(home).to_geodetic(north_m, east_m, alt_m)
     return int(round(lat * 1e7)), int(round(lon * 1e7))
 
 
 def latlon_to_ned(home: Home, lat_e7: int, lon_e7: int,
                   alt_m: float = 0.0) -> tuple[float, float]:
     """Inverse of :func:`ned_to_latlon`: (north, east) in m about ``home``."""
-    rm, rn = _radii(home.lat_deg)
-    up = home.alt_m + alt_m
-    north = (lat_e7 * 1e-7 - home.lat_deg) * _DEG * (rm + up)
-    dlon = (lon_e7 * 1e-7 - home.lon_deg + 180.0) % 360.0 - 180.0
-    east = dlon * _DEG * (rn + up) * math.cos(home.lat_deg * _DEG)
-    return north, east
+    n, e, _ = _origin(home).from_geodetic(lat_e7 * 1e-7, lon_e7 * 1e-7, home.alt_m + alt_m)
+    return n, e
+
+
+def _origin(home: Home) -> GeoOrigin:
+    return GeoOrigin(home.lat_deg, home.lon_deg, home.alt_m)
 
 
 def _f32(v: float) -> float:

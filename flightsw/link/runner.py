@@ -1,8 +1,9 @@
 """Running the ground link beside the flight: a launcher's part, not the link's.
 
 In lockstep the link is the executive's ``link`` task, polled inline after
-the control chain every other tick (50 Hz, the fastest stream rate allowed), so a lockstep flight with a ground station is
-as reproducible as one without (the datagrams' arrival aside). In real time
+the control chain every other tick (50 Hz, the fastest stream rate allowed),
+so a lockstep flight with a ground station is as reproducible as one without
+(the datagrams' arrival aside). In real time
 it runs on a thread of its own that sleeps in ``select`` on the link's
 socket: a command is read the moment it arrives, handed to the vehicle
 (which applies it at the start of the next control tick) and answered as

@@ -28,12 +28,12 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from flightsw.commander import InAirConfig, load_commander_config
 from flightsw.link.commands import CommandHandler, Origin
-from flightsw.link.geo import GeoOrigin
 from flightsw.link.port import VehiclePort
 from flightsw.link.streams import STREAM_NAMES, StreamContext, Streams, servo_ranges
 from flightsw.link.transport import UdpTransport
 from flightsw.record import RECORD_DTYPE
 from src_common.config import ConfigError, Section, config_dir, load_airframe, load_yaml
+from src_common.geo import GeoOrigin
 
 M = mavlink2
 CAP_BASE = (M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT

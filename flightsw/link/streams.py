@@ -30,8 +30,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 from flightsw import health as H
 from flightsw.commander import InAirConfig, Mode, in_air_nav
 from flightsw.link import identity
-from flightsw.link.geo import GeoOrigin
 from flightsw.record import RECORD_DTYPE
+from src_common.geo import GeoOrigin
 from src_common.state import N_STATE, NAV_ALT, NAV_VT
 
 M = mavlink2

@@ -25,12 +25,10 @@ from src_common.mission_items import (
     mission_to_items,
     ned_to_latlon,
 )
+from tests.geodesy import meridian_arc, vincenty_inverse
 
 MISSIONS = sorted((Path(__file__).resolve().parents[2] / "config" / "missions").glob("*.yaml"))
 HOME = Home(45.0, 0.0, 0.0)
-#: WGS84 radii of curvature at 45 deg (geodesy tables): meridian, prime vertical
-R_MERIDIAN_45 = 6367381.816
-R_PRIME_45 = 6388838.290
 
 
 def load(name: str) -> dict:
@@ -52,18 +50,22 @@ def over_the_wire(items: list[MissionItem]) -> list[MissionItem]:
     return out
 
 
-def test_known_radii_give_the_degE7_of_a_north_and_an_east_offset():
+def test_offsets_are_the_geodesic_distance_and_azimuth_from_home():
+    # north: the meridian arc at the point's altitude; 1e-7 deg is 1.1 cm
     lat, lon = ned_to_latlon(HOME, 10_000.0, 0.0)
-    assert lat == round((45.0 + math.degrees(10_000.0 / R_MERIDIAN_45)) * 1e7)
-    assert lon == 0
-    lat, lon = ned_to_latlon(HOME, 0.0, 10_000.0)
-    assert lat == 450_000_000
-    assert lon == round(math.degrees(10_000.0 / (R_PRIME_45 * math.cos(math.radians(45)))) * 1e7)
-    # at 5000 m the arcs are on the radius plus the altitude
+    assert lon == 0 and meridian_arc(45.0, lat * 1e-7) == pytest.approx(10_000.0, abs=0.012)
     lat, _ = ned_to_latlon(HOME, 10_000.0, 0.0, 5000.0)
-    assert lat == round((45.0 + math.degrees(10_000.0 / (R_MERIDIAN_45 + 5000.0))) * 1e7)
-    n, e = latlon_to_ned(HOME, lat, 0, 5000.0)
-    assert n == pytest.approx(10_000.0, abs=0.006) and e == 0.0
+    assert meridian_arc(45.0, lat * 1e-7, h=5000.0) == pytest.approx(10_000.0, abs=0.012)
+    # east: a geodesic of 10 km leaving home due east (not along the parallel)
+    lat, lon = ned_to_latlon(HOME, 0.0, 10_000.0)
+    d, az = vincenty_inverse(45.0, 0.0, lat * 1e-7, lon * 1e-7)
+    assert d == pytest.approx(10_000.0, abs=0.012) and az == pytest.approx(math.pi / 2, abs=2e-6)
+    # and back
+    n, e = latlon_to_ned(HOME, lat, lon)
+    assert n == pytest.approx(0.0, abs=0.012) and e == pytest.approx(10_000.0, abs=0.012)
+    lat, lon = ned_to_latlon(HOME, 10_000.0, 0.0, 5000.0)
+    n, e = latlon_to_ned(HOME, lat, lon, 5000.0)
+    assert n == pytest.approx(10_000.0, abs=0.012) and e == 0.0
 
 
 @pytest.mark.parametrize("path", MISSIONS, ids=lambda p: p.stem)
@@ -92,14 +94,14 @@ def test_default_mission_items_against_hand_numbers():
     assert (items[0].x, items[0].y, items[0].z, items[0].param4) == (450_000_000, 0, 5000.0, 0.0)
     assert (items[1].param1, items[1].param2) == (0.0, V)
     # hold 15 s north: 2103 m at the meridian radius + 5000 m
-    assert items[2].x == round((45 + math.degrees(V * 15 / (R_MERIDIAN_45 + 5000))) * 1e7)
+    assert meridian_arc(45.0, items[2].x * 1e-7, h=5000.0) == pytest.approx(V * 15, abs=0.012)
     # descent: rate 10 m/s as descent speed (type 3), by 500 m to 4500 m (descending: 1 = 2)
     assert (items[3].param1, items[3].param2) == (3.0, 10.0)
     assert (items[4].param1, items[4].z, items[4].x, items[4].y) == (2.0, 4500.0, 0, 0)
     # the hold after it ends 20 s further on, the descent's horizontal run between:
     # 50 s at sqrt(V^2 - 10^2)
     north = V * 15 + math.sqrt(V**2 - 100) * 50 + V * 20
-    assert items[5].x == round((45 + math.degrees(north / (R_MERIDIAN_45 + 4500))) * 1e7)
+    assert meridian_arc(45.0, items[5].x * 1e-7, h=4500.0) == pytest.approx(north, abs=0.012)
     # the 300 s right turn: R = V T / 2 pi = 6694 m, clockwise positive, one turn; centre east
     assert items[6].param3 == pytest.approx(6694.06, abs=0.01)
     assert items[6].param1 == 1.0 and items[6].z == 4500.0

@@ -7,6 +7,11 @@ ellipsoid with Vincenty's direct formula (sub-millimetre), after the
 distance at the aircraft's altitude is scaled to the ellipsoid by Euler's
 radius of curvature in that azimuth. Altitude is home AMSL + up.
 docs/link.md, "Telemetry streams", gives the test numbers.
+
+The one projection between NED and latitude/longitude: the link's telemetry
+(flightsw/link/streams.py) and the mission items (src_common/mission_items.py)
+both use it, so a waypoint a ground station plans lies on the track the
+aircraft reports.
 """
 
 from __future__ import annotations
@@ -52,6 +57,21 @@ class GeoOrigin:
         lon = (self.lon_deg + math.degrees(dlon) + 180.0) % 360.0 - 180.0
         return math.degrees(lat), lon, h
 
+    def from_geodetic(self, lat_deg: float, lon_deg: float,
+                      alt_m: float) -> tuple[float, float, float]:
+        """``(north_m, east_m, up_m)`` of a WGS84 point: the inverse of :meth:`to_geodetic`
+        (Vincenty's inverse formula for the distance and azimuth from home, the
+        distance then scaled from the ellipsoid up to the point's altitude)."""
+        up = alt_m - self.alt_m
+        d, ca, sa = _vincenty_inverse(math.radians(self.lat_deg), math.radians(lat_deg),
+                                      math.radians((lon_deg - self.lon_deg + 180.0) % 360.0
+                                                   - 180.0))
+        if d == 0.0:
+            return 0.0, 0.0, up
+        r = 1.0 / (ca * ca / self._rm + sa * sa / self._rn)
+        d *= (r + alt_m) / r if r + alt_m > 0.0 else 1.0
+        return d * ca, d * sa, up
+
 
 _F = 1.0 / 298.257223563
 _B = WGS84_A * (1.0 - _F)
@@ -92,3 +112,42 @@ def _vincenty_direct(phi1: float, cos_az: float, sin_az: float, s: float) -> tup
     dlon = lam - (1.0 - c) * f * sin_alpha * (
         sigma + c * ss * (c2sm + c * cs * (-1.0 + 2.0 * c2sm * c2sm)))
     return phi2, dlon
+
+
+def _vincenty_inverse(phi1: float, phi2: float, dlon: float) -> tuple[float, float, float]:
+    """Geodesic distance (m) and the cosine and sine of the initial azimuth from
+    latitude ``phi1`` to ``phi2`` across a longitude change ``dlon`` (rad): Vincenty
+    (1975), inverse (converges everywhere but near the antipode, far beyond a
+    mission's scale)."""
+    a, b, f = WGS84_A, _B, _F
+    u1, u2 = math.atan((1.0 - f) * math.tan(phi1)), math.atan((1.0 - f) * math.tan(phi2))
+    su1, cu1, su2, cu2 = math.sin(u1), math.cos(u1), math.sin(u2), math.cos(u2)
+    lam = dlon
+    ss = cs = sig = c2a = c2sm = 0.0
+    for _ in range(50):
+        sl, cl = math.sin(lam), math.cos(lam)
+        ss = math.hypot(cu2 * sl, cu1 * su2 - su1 * cu2 * cl)
+        if ss == 0.0:
+            return 0.0, 1.0, 0.0  # the same point
+        cs = su1 * su2 + cu1 * cu2 * cl
+        sig = math.atan2(ss, cs)
+        sin_a = cu1 * cu2 * sl / ss
+        c2a = 1.0 - sin_a * sin_a
+        c2sm = cs - 2.0 * su1 * su2 / c2a if c2a > 1e-15 else 0.0
+        c = f / 16.0 * c2a * (4.0 + f * (4.0 - 3.0 * c2a))
+        new = dlon + (1.0 - c) * f * sin_a * (
+            sig + c * ss * (c2sm + c * cs * (-1.0 + 2.0 * c2sm * c2sm)))
+        if abs(new - lam) < 1e-13:
+            lam = new
+            break
+        lam = new
+    uu = c2a * (a * a - b * b) / (b * b)
+    big_a = 1.0 + uu / 16384.0 * (4096.0 + uu * (-768.0 + uu * (320.0 - 175.0 * uu)))
+    big_b = uu / 1024.0 * (256.0 + uu * (-128.0 + uu * (74.0 - 47.0 * uu)))
+    ds = big_b * ss * (c2sm + big_b / 4.0 * (cs * (-1.0 + 2.0 * c2sm * c2sm)
+                                              - big_b / 6.0 * c2sm * (-3.0 + 4.0 * ss * ss)
+                                              * (-3.0 + 4.0 * c2sm * c2sm)))
+    sl, cl = math.sin(lam), math.cos(lam)
+    y, x = cu2 * sl, cu1 * su2 - su1 * cu2 * cl
+    h = math.hypot(x, y)
+    return b * big_a * (sig - ds), x / h, y / h
