@@ -392,12 +392,7 @@ class FlightApp:
         designed): keys of :meth:`DesignWeights.with_maxima`."""
         if key in self._lq_maxima:
             return self._lq_maxima[key]
-        w = self._flown_weights()
-        ints = w.integrators
-        return {"alt_m": w.state_max[2], "xtrack_m": w.state_max[1],
-                "alt_integral": (w.state_max[w.state_max.size - len(ints) + ints.index("alt")]
-                                 if "alt" in ints else float("nan")),
-                "elevon_rad": w.input_max[1]}[key]
+        return self._flown_weights().maximum(key)
 
     def _flown_weights(self):
         """The weight set the schedule was designed with (loaded once)."""

@@ -94,8 +94,12 @@ class VehicleParams:
         out = {}
         for name, (key, _, _) in self._rows.items():
             h = HANDLERS.get(key)
-            if h is not None:
+            if h is None:
+                continue
+            try:
                 out[name] = h[0](self.app)
+            except ValueError:
+                continue  # not a quantity of this vehicle (a thesis weight set's LQ)
         return out
 
     def set(self, t: float, name: str, value: float) -> tuple[int, str]:

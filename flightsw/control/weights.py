@@ -37,27 +37,42 @@ class DesignWeights:
     # allocates with, e.g. "flap-secondary"; None: the plain allocation
     allocation_variant: str | None = None
 
-    def with_maxima(self, changes: dict[str, float]) -> DesignWeights:
-        """A copy with some Bryson maxima changed (SI; the ground's LQ parameters).
+    def _slot(self, key: str) -> tuple[str, tuple[int, ...]]:
+        """Where a named Bryson maximum lives: (array, indices); ValueError if nowhere.
 
         Keys: ``alt_m`` and ``xtrack_m`` (position maxima), ``alt_integral`` (the
         altitude integrator's, m s), ``elevon_rad`` (both elevons' input maximum).
         """
-        sm, im = self.state_max.copy(), self.input_max.copy()
+        if key == "alt_m":
+            return "state_max", (2,)
+        if key == "xtrack_m":
+            return "state_max", (1,)
+        if key == "alt_integral" and "alt" in self.integrators:
+            return "state_max", (self.state_max.size - len(self.integrators)
+                                 + self.integrators.index("alt"),)
+        if key == "elevon_rad" and self.model == "actuator":
+            return "input_max", (1, 2)
+        raise ValueError(f"{key}: not a maximum of weight set {self.name!r}")
+
+    def maximum(self, key: str) -> float:
+        """The Bryson maximum called ``key`` (see :meth:`with_maxima`)."""
+        arr, idx = self._slot(key)
+        return float(getattr(self, arr)[idx[0]])
+
+    def with_maxima(self, changes: dict[str, float]) -> DesignWeights:
+        """A copy with some Bryson maxima changed (SI; the ground's LQ parameters).
+
+        Keys: ``alt_m``, ``xtrack_m``, ``alt_integral``, ``elevon_rad``
+        (:meth:`maximum`).
+        """
+        arrays = {"state_max": self.state_max.copy(), "input_max": self.input_max.copy()}
         for key, v in changes.items():
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{key}: a Bryson maximum must be finite and > 0, got {v}")
-            if key == "alt_m":
-                sm[2] = v
-            elif key == "xtrack_m":
-                sm[1] = v
-            elif key == "alt_integral" and "alt" in self.integrators:
-                sm[sm.size - len(self.integrators) + self.integrators.index("alt")] = v
-            elif key == "elevon_rad" and self.model == "actuator":
-                im[1] = im[2] = v
-            else:
-                raise ValueError(f"{key}: not a maximum of weight set {self.name!r}")
-        return replace(self, state_max=sm, input_max=im)
+            arr, idx = self._slot(key)
+            for i in idx:
+                arrays[arr][i] = v
+        return replace(self, **arrays)
 
     def state_max_for(self, with_actuators: bool) -> np.ndarray:
         """Bryson maxima in design-state order (12, [thr], [actuators], integrals, [gust]).
