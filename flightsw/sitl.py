@@ -362,6 +362,7 @@ def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
                 from flightsw.link.runner import LinkRunner
 
                 link = LinkRunner(app, hal, plan.link_cfg)
+                app.watch_ground_link(link.service)  # the link_lost failsafe's detector
                 progress.say(f"ground link on udp {link.address_text}; sending to "
                              f"{link.endpoints_text}")
             with progress.step("starting the simulator", "simulator listening"):
