@@ -271,9 +271,14 @@ class CommandHandler:
         return self.port.submit("change_speed", airspeed_m_s=v)
 
     def _reposition(self, c: Command, t: float) -> Outcome:
-        if math.isfinite(c.p[4]) or math.isfinite(c.p[5]):
+        # NaN (COMMAND_INT: INT32_MAX) is "not given"; an infinity is nonsense
+        for k, name in ((4, "param5 (latitude)"), (5, "param6 (longitude)"),
+                        (6, "param7 (altitude)")):
+            if math.isinf(c.p[k]):
+                raise BadParam(f"{name} must be finite or NaN (unset), got {c.p[k]:g}")
+        if not math.isnan(c.p[4]) or not math.isnan(c.p[5]):
             raise BadParam("going to a position is not supported (hold, change altitude only)")
-        if math.isfinite(c.p[6]):
+        if not math.isnan(c.p[6]):
             frame = M.MAV_FRAME_GLOBAL if c.frame is None else c.frame
             return self.port.submit("change_altitude",
                                     altitude_m=self._altitude_m(c.p[6], frame, "param7 (altitude)"))

@@ -61,6 +61,7 @@ MESSAGES = ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUES
             "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL", "MISSION_ACK",
             "MISSION_SET_CURRENT")
 _OUR_COMPONENTS = (0, 1, M.MAV_COMP_ID_MISSIONPLANNER)
+_INT32_MAX = 2**31 - 1
 
 
 @dataclass(frozen=True)
@@ -105,11 +106,21 @@ def _item(msg: Any) -> MissionItem:
     """A MissionItem from a MISSION_ITEM_INT (or the deprecated float MISSION_ITEM)."""
     x, y = msg.x, msg.y
     if msg.get_type() == "MISSION_ITEM":
-        x, y = int(round(x * 1e7)), int(round(y * 1e7))
+        x, y = _deg_e7(x), _deg_e7(y)
     return MissionItem(int(msg.seq), int(msg.frame), int(msg.command), int(msg.current),
                        int(msg.autocontinue), float(msg.param1), float(msg.param2),
                        float(msg.param3), float(msg.param4), int(x), int(y), float(msg.z),
                        int(getattr(msg, "mission_type", 0)))
+
+
+def _deg_e7(deg: float) -> int:
+    """MISSION_ITEM's float degrees as MISSION_ITEM_INT's degE7; a value that is
+    not finite or beyond int32 becomes INT32_MAX (no position), which the
+    mapping refuses for a positioned item (``INVALID_PARAM5_X``/``6_Y``)."""
+    v = deg * 1e7
+    if not math.isfinite(v) or not -2**31 <= round(v) < 2**31 - 1:
+        return _INT32_MAX
+    return int(round(v))
 
 
 def statustexts(severity: int, text: str) -> list[Any]:
