@@ -18,6 +18,9 @@ link:
   # for the next poll (counted as deferred), never read in a loop.
   max_datagrams_per_poll: 64
   max_bytes_per_poll: 65536
+  # Decode attempts per poll (valid frames or not): bounds a poll's cost when
+  # a datagram is crafted to be full of frame headers (one CRC each).
+  max_frames_per_poll: 64
   # A request the vehicle has not completed after this long is answered FAILED.
   ticket_timeout_s: 1.0
   statustext_per_poll: 8       # events sent per poll at most (the rest wait)
@@ -54,6 +57,18 @@ link:
   max_stream_rate_hz: 50.0     # SET_MESSAGE_INTERVAL faster than this is refused
   # SERVO_OUTPUT_RAW maps surface angles over these airframe limits to PWM.
   airframe: default
+  # MAVLink 2 message signing (docs/link.md, "Signing"). key_file: the 32-byte
+  # secret key as 64 hexadecimal characters, relative to this file's folder or
+  # absolute; null: signing off. `flightsw sitl --signing-key FILE` replaces it.
+  signing:
+    key_file: null
+    link_id: 0                 # our signature's link id
+    # accepted without a valid signature (they command nothing; an unsigned
+    # HEARTBEAT is not a ground station's proof of life). Only these two may be named.
+    allow_unsigned: [HEARTBEAT, RADIO_STATUS]
+    # a signed stream first heard may be this far behind our timestamp (the
+    # spec's one minute); an older one is refused as a replay
+    new_stream_window_s: 60.0
   # Mission protocol (flightsw/link/mission.py validates this section).
   mission:
     retry_timeout_s: 0.25      # an item not received within this is requested again

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import select
 import threading
+import time
 from dataclasses import replace
 from typing import Any
 
@@ -24,6 +25,11 @@ from typing import Any
 #: (streams are due at most every 20 ms) and while a request is pending
 _IDLE_S = 0.005
 _PENDING_S = 0.001
+#: real time: after a poll that stopped at its input bound (a flood), the thread
+#: rests this long before reading on, so a flood costs the link thread at most
+#: one bounded poll per rest and never the whole interpreter (the kernel drops
+#: what overflows the socket buffer meanwhile)
+_FLOOD_REST_S = 0.005
 
 
 def _parse_hostport(text: str) -> tuple[str, int]:
@@ -33,12 +39,24 @@ def _parse_hostport(text: str) -> tuple[str, int]:
     return host, int(port)
 
 
-def check_link_arguments(a: Any) -> Any:
-    """The link config with the launcher's ``--link-port`` and ``--gcs``; UsageError if bad."""
+def check_link_arguments(a: Any, signing_key: str | None = None) -> Any:
+    """The link config with the launcher's ``--link-port``, ``--gcs`` and
+    ``--signing-key``; UsageError (one line naming the argument) if bad.
+
+    ``signing_key``: a key file (64 hexadecimal characters); default
+    ``a.signing_key`` when ``a`` has it; it replaces config/link.yaml's
+    ``link.signing.key_file``.
+    """
     from flightsw.launch import UsageError
     from flightsw.link.service import Endpoint, load_link_config
+    from flightsw.link.signing import KeyFileError
 
-    cfg = load_link_config()
+    if signing_key is None:
+        signing_key = getattr(a, "signing_key", None)
+    try:
+        cfg = load_link_config(signing_key=signing_key)
+    except KeyFileError as exc:
+        raise UsageError(f"--signing-key {exc}") from None
     if getattr(a, "link_port", None) is not None:
         cfg = replace(cfg, bind_port=int(a.link_port))
     if getattr(a, "gcs", None):
@@ -76,8 +94,13 @@ class LinkRunner:
         # simulator when it connects, after the link is built
         self.inline = True
         port = app.attach_link(cfg.system_id)
+        # MAVLink signing timestamps are wall-clock time (10 us since 2015): the
+        # glue reads the wall clock once, here, beside the HAL time it belongs
+        # to; the link counts on from HAL time (flightsw never reads the clock)
+        t0 = hal.time_s()
+        epoch = time.time() if cfg.signing.enabled else None
         try:
-            self.service = LinkService(port, cfg, hal.time_s())
+            self.service = LinkService(port, cfg, t0, signing_epoch_unix_s=epoch)
         except OSError as exc:
             raise Unavailable(f"ground link: cannot use udp {cfg.bind_host}:{cfg.bind_port} "
                               f"({exc.strerror}); choose another with --link-port or "
@@ -129,7 +152,10 @@ class LinkRunner:
                 # a command waiting for the vehicle: look again soon to answer it
                 wait = _PENDING_S if cmds.pending else _IDLE_S
                 select.select([fd], [], [], wait)
+                limited = svc.transport.stats["rx_limited_polls"]
                 svc.poll(hal.time_s())
+                if svc.transport.stats["rx_limited_polls"] != limited:
+                    stop.wait(_FLOOD_REST_S)
         except BaseException as exc:  # reported by task() on the executive's thread
             self.error = exc
 

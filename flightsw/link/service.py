@@ -29,8 +29,9 @@ from pymavlink.dialects.v20 import common as mavlink2
 from flightsw.commander import InAirConfig, load_commander_config
 from flightsw.link.commands import CommandHandler, Origin
 from flightsw.link.port import VehiclePort
+from flightsw.link.signing import Signer, SigningConfig, parse_signing, signing_off
 from flightsw.link.streams import STREAM_NAMES, StreamContext, Streams, servo_ranges
-from flightsw.link.transport import UdpTransport
+from flightsw.link.transport import REJECT_KEYS, UdpTransport
 from flightsw.record import RECORD_DTYPE
 from src_common.config import ConfigError, Section, config_dir, load_airframe, load_yaml
 from src_common.geo import GeoOrigin
@@ -41,6 +42,23 @@ CAP_BASE = (M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_CO
 PARAM_ENCODING_CAPS = {"bytewise": M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
                        "c_cast": M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST}
 STATUSTEXT_LEN = 50
+#: NAMED_VALUE_INT rows sent with ``HEALTH`` (the NAMED_VALUE_INT stream): the
+#: link's input counters by name (at most 10 characters), each the sum of
+#: these :meth:`LinkService.stats` keys
+COUNTER_ROWS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("LNK_RX_MSG", ("rx_msgs",)),
+    ("LNK_BADCRC", ("rx_bad_crc",)),
+    ("LNK_TRUNC", ("rx_truncated",)),
+    ("LNK_JUNK_B", ("rx_junk_bytes",)),
+    ("LNK_UNKNWN", ("rx_unknown_msgid",)),
+    ("LNK_UNSIGN", ("rx_unsigned",)),
+    ("LNK_BADSIG", ("rx_bad_signature",)),
+    ("LNK_REPLAY", ("rx_replayed", "rx_old_timestamp")),
+    ("LNK_SPOOF", ("rx_spoofed_sysid",)),
+    ("LNK_LIMIT", ("rx_limited_polls", "rx_frame_budget_cuts")),
+    ("LNK_CMD_NO", ("cmd_denied", "cmd_unsupported")),
+    ("LNK_SVCERR", ("service_errors",)),
+)
 
 
 @dataclass(frozen=True)
@@ -76,12 +94,16 @@ class LinkConfig:
     airframe: str = "default"
     #: the ``mission:`` section as written (the mission service validates it)
     mission: dict = field(default_factory=dict)
+    #: decode attempts per poll (valid frames or not; transport.UdpTransport)
+    max_frames_per_poll: int = 64
+    #: MAVLink 2 signing (``signing:``; off without a key)
+    signing: SigningConfig = field(default_factory=signing_off)
 
 
 _KEYS = ("system_id", "component_id", "bind", "endpoints", "peer_timeout_s",
          "max_datagrams_per_poll", "max_bytes_per_poll", "ticket_timeout_s",
          "statustext_per_poll", "home", "version", "uid", "param_encoding", "streams",
-         "max_stream_rate_hz", "airframe", "mission")
+         "max_stream_rate_hz", "airframe", "mission", "max_frames_per_poll", "signing")
 
 
 def _port(sec: Section, key: str, allow_zero: bool) -> int:
@@ -91,8 +113,16 @@ def _port(sec: Section, key: str, allow_zero: bool) -> int:
     return p
 
 
-def parse_link_config(data: dict[str, Any], path: str | Path = "<dict>") -> LinkConfig:
-    """Validate a link config mapping (the whole file's mapping)."""
+def parse_link_config(data: dict[str, Any], path: str | Path = "<dict>",
+                      signing_key: str | Path | None = None) -> LinkConfig:
+    """Validate a link config mapping (the whole file's mapping).
+
+    ``signing_key`` (a key file, the launcher's ``--signing-key``) replaces
+    ``link.signing.key_file``; a relative ``key_file`` in the config is taken
+    from the config file's folder. A key file that cannot be used raises
+    :class:`~flightsw.link.signing.KeyFileError` for ``signing_key``, else a
+    ConfigError naming the config file, the key and the key file.
+    """
     sec = Section(data, path).section("link")
     sec.only(_KEYS)
     sysid = sec.int("system_id", min=1)
@@ -145,17 +175,30 @@ def parse_link_config(data: dict[str, Any], path: str | Path = "<dict>") -> Link
         stream_rates_hz=rates, max_stream_rate_hz=max_rate,
         airframe=sec.str("airframe", "default"),
         mission=sec.section("mission", required=False).data,
+        max_frames_per_poll=sec.int("max_frames_per_poll", min=1),
+        signing=_signing(sec, path, signing_key),
     )
+
+
+def _signing(sec: Section, path: str | Path, key: str | Path | None) -> SigningConfig:
+    base = Path(path).parent if str(path) != "<dict>" else None
+    if not sec.has("signing"):
+        if key is None:
+            return signing_off()
+        raise ConfigError(path, "link.signing", "missing section (needed with a signing key)")
+    return parse_signing(sec.section("signing"), base, key)
 
 
 def default_link_config() -> Path:
     return config_dir() / "link.yaml"
 
 
-def load_link_config(path: str | Path | None = None) -> LinkConfig:
-    """Load ``config/link.yaml`` (or ``path``)."""
+def load_link_config(path: str | Path | None = None,
+                     signing_key: str | Path | None = None) -> LinkConfig:
+    """Load ``config/link.yaml`` (or ``path``); ``signing_key`` as in
+    :func:`parse_link_config`."""
     p = default_link_config() if path is None else Path(path)
-    return parse_link_config(load_yaml(p), p)
+    return parse_link_config(load_yaml(p), p, signing_key)
 
 
 def _optional_services():
@@ -211,24 +254,33 @@ class LinkService:
         Load the mission and parameter services when they exist.
     params_config : path, optional
         Passed to the parameter service (``cfg_path``).
+    signing_epoch_unix_s : float, optional
+        With signing on: the wall-clock time (Unix seconds) at HAL time
+        ``t0``, read once by the launcher's glue (the link never reads the
+        wall clock); the signing timestamp is this plus HAL time since
+        ``t0``. None: the signing epoch (:mod:`flightsw.link.signing`).
     """
 
     def __init__(self, port: VehiclePort, cfg: LinkConfig | None = None, t0: float = 0.0, *,
                  in_air: InAirConfig | None = None, airframe: Any = None,
-                 services: bool = True, params_config: str | Path | None = None):
+                 services: bool = True, params_config: str | Path | None = None,
+                 signing_epoch_unix_s: float | None = None):
         self.cfg = cfg = load_link_config() if cfg is None else cfg
         self.port = port
         self.t0 = float(t0)
         self._lock = threading.Lock()
         self.stats_local = dict.fromkeys(
             ("polls", "dispatched", "ignored_target", "unhandled", "gcs_heartbeats",
-             "statustext", "events_deferred", "services_missing", "service_errors"), 0)
+             "statustext", "events_deferred", "services_missing", "service_errors",
+             "unsigned_heartbeats"), 0)
         self.last_gcs_heartbeat_t = -math.inf
         self.geo = GeoOrigin(cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_m)
+        self.signer = (Signer(cfg.signing, self.t0, signing_epoch_unix_s)
+                       if cfg.signing.enabled else None)
         self.transport = UdpTransport(
             (cfg.bind_host, cfg.bind_port), [(e.host, e.port) for e in cfg.endpoints],
             cfg.system_id, cfg.component_id, cfg.max_datagrams_per_poll,
-            cfg.max_bytes_per_poll, cfg.peer_timeout_s)
+            cfg.max_bytes_per_poll, cfg.peer_timeout_s, cfg.max_frames_per_poll, self.signer)
         self.mav = self.transport.mav
         try:
             ia = in_air if in_air is not None else load_commander_config().in_air
@@ -312,10 +364,21 @@ class LinkService:
         return self.streams.set_rate(key[len(prefix):], float(value))
 
     def _link_quality(self) -> tuple[int, int]:
+        """SYS_STATUS ``drop_rate_comm`` (centi-percent) and ``errors_comm``: frames
+        that did not decode (CRC, truncated) or were refused (signing, spoofed
+        system id), of those and the messages passed on, since the start."""
         s = self.transport.stats
-        bad = s["rx_bad_crc"] + s["rx_truncated"]
+        bad = s["rx_bad_crc"] + s["rx_truncated"] + sum(s[k] for k in REJECT_KEYS)
         total = bad + s["rx_msgs"]
         return (int(10000 * bad / total) if total else 0), bad
+
+    def counter_messages(self) -> list[M.MAVLink_message]:
+        """The NAMED_VALUE_INT rows of :data:`COUNTER_ROWS` now (int32, saturated)."""
+        st = self.stats()
+        ms = self.streams._ms()
+        return [self.mav.named_value_int_encode(ms, name.encode(),
+                                                min(2**31 - 1, sum(st[k] for k in keys)))
+                for name, keys in COUNTER_ROWS]
 
     # --------------------------------------------------------------- poll
     def poll(self, t: float) -> None:
@@ -349,6 +412,9 @@ class LinkService:
             m = self.streams.build(mid)
             if m is not None:
                 self.send(m)
+                if mid == M.MAVLINK_MSG_ID_NAMED_VALUE_INT:
+                    for c in self.counter_messages():
+                        self.send(c)
         for svc in (self.mission, self.params):
             if svc is not None:
                 try:
@@ -359,14 +425,20 @@ class LinkService:
     def _dispatch(self, msg: M.MAVLink_message, addr: tuple[str, int], t: float) -> None:
         sl = self.stats_local
         sysid = msg.get_srcSystem()
-        if sysid == self.cfg.system_id and msg.get_srcComponent() == self.cfg.component_id:
-            sl["unhandled"] += 1  # our own frames looped back
-            return
+        # (frames of our own system id never get here: the transport drops them)
         mid = msg.get_msgId()
         if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
             if msg.type == M.MAV_TYPE_GCS:
+                if self.signer is not None and not msg._signed:
+                    # accepted unsigned (link.signing.allow_unsigned), but proof of
+                    # nothing: it must not hold off the link-loss failsafe
+                    sl["unsigned_heartbeats"] += 1
+                    return
                 sl["gcs_heartbeats"] += 1
                 self.last_gcs_heartbeat_t = t
+            return
+        if self.signer is not None and not msg._signed:
+            sl["unhandled"] += 1  # RADIO_STATUS accepted unsigned: nothing to do with it
             return
         ts = getattr(msg, "target_system", None)
         if ts is not None and ts not in (0, self.cfg.system_id):

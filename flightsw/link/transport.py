@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from flightsw.link import signing
+
 Address = tuple[str, int]
 
 _V1, _V2 = mavlink2.PROTOCOL_MARKER_V1, mavlink2.PROTOCOL_MARKER_V2
@@ -34,11 +36,27 @@ _MARKERS = bytes((_V1, _V2))
 _SIGNED = mavlink2.MAVLINK_IFLAG_SIGNED
 _RECV_BUF = 65536
 
-#: the counters :attr:`UdpTransport.stats` holds (all cumulative)
-STAT_KEYS = ("rx_datagrams", "rx_bytes", "rx_msgs", "rx_bad_crc", "rx_truncated",
-             "rx_junk_bytes", "rx_unknown_msgid", "rx_limited_polls", "rx_errors",
-             "rx_empty_datagrams", "tx_msgs", "tx_datagrams", "tx_bytes", "tx_errors",
-             "peers_added", "peers_expired")
+#: the counters :attr:`UdpTransport.stats` holds (all cumulative). Every byte
+#: received is in exactly one of rx_frame_bytes (CRC-valid frames, accepted or
+#: not), rx_unknown_bytes (frames of an unknown id skipped whole) and
+#: rx_junk_bytes (everything else: gaps, bytes skipped after a frame that did
+#: not decode, cut-off tails, the rest of a datagram beyond the frame budget).
+#: Every CRC-valid frame is one of rx_msgs (passed on), rx_unsigned,
+#: rx_bad_signature, rx_replayed, rx_old_timestamp (signing), rx_spoofed_sysid,
+#: rx_looped_back.
+STAT_KEYS = ("rx_datagrams", "rx_bytes", "rx_msgs", "rx_frames", "rx_frame_bytes",
+             "rx_bad_crc", "rx_truncated", "rx_junk_bytes", "rx_unknown_msgid",
+             "rx_unknown_bytes", "rx_limited_polls", "rx_frame_budget_cuts", "rx_errors",
+             "rx_empty_datagrams", "rx_unsigned", "rx_unsigned_allowed", "rx_bad_signature",
+             "rx_replayed", "rx_old_timestamp", "rx_spoofed_sysid", "rx_looped_back",
+             "tx_msgs", "tx_datagrams", "tx_bytes", "tx_errors", "peers_added",
+             "peers_expired")
+#: the counters of frames refused after their CRC checked (a station's fault
+#: or an attack, not line noise)
+REJECT_KEYS = ("rx_unsigned", "rx_bad_signature", "rx_replayed", "rx_old_timestamp",
+               "rx_spoofed_sysid")
+_VERDICT_STAT = {signing.UNSIGNED: "rx_unsigned", signing.BAD_SIGNATURE: "rx_bad_signature",
+                 signing.REPLAYED: "rx_replayed", signing.OLD_TIMESTAMP: "rx_old_timestamp"}
 
 
 @dataclass
@@ -66,23 +84,39 @@ class UdpTransport:
         Input bound per :meth:`receive`.
     peer_timeout_s : float
         A peer not heard for this long is no longer sent to.
+    max_frames : int
+        Frame budget per :meth:`receive`: decode attempts (valid or not). A
+        datagram crafted so that a frame header starts at every few bytes
+        would otherwise cost one CRC per header (about 0.15 s for one 64 KB
+        datagram); past the budget the rest of the datagram is dropped
+        (``rx_frame_budget_cuts``) and the next datagrams wait.
+    signer : Signer, optional
+        MAVLink 2 signing (:mod:`.signing`): every frame sent is signed and
+        every frame received checked; frames refused are counted and dropped.
     """
 
     def __init__(self, bind: Address, endpoints: list[Address], sysid: int, compid: int = 1,
                  max_datagrams: int = 64, max_bytes: int = 65536,
-                 peer_timeout_s: float = 10.0):
+                 peer_timeout_s: float = 10.0, max_frames: int = 64,
+                 signer: signing.Signer | None = None):
         self.sysid = int(sysid)
         self.compid = int(compid)
         self.max_datagrams = int(max_datagrams)
         self.max_bytes = int(max_bytes)
+        self.max_frames = int(max_frames)
         self.peer_timeout_s = float(peer_timeout_s)
         self.endpoints: list[Address] = [(str(h), int(p)) for h, p in endpoints]
         self.peers: dict[Address, Peer] = {}
         self.stats: dict[str, int] = dict.fromkeys(STAT_KEYS, 0)
         #: the encoder: MAVLink 2 frames from (sysid, compid), its own sequence
         self.mav = mavlink2.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
-        # a separate decoder (decode() touches no sequence or buffer state)
+        self.signer = signer
+        if signer is not None:
+            signer.attach(self.mav)
+        # a separate decoder without a key (decode() touches no sequence or buffer
+        # state; signatures are checked by the signer, not by pymavlink)
         self._dec = mavlink2.MAVLink(None)
+        self._budget = self.max_frames
         self._buf = bytearray(_RECV_BUF)
         self._view = memoryview(self._buf)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -92,6 +126,7 @@ class UdpTransport:
         except OSError:
             self.sock.close()
             raise
+        self._port = self.sock.getsockname()[1]
         self._dests: list[Address] = list(self.endpoints)
 
     @property
@@ -104,14 +139,18 @@ class UdpTransport:
         """Read at most the per-poll bound of datagrams; return the messages in them.
 
         Never blocks. Each message comes with the address it came from; the
-        peer table is updated for every datagram that held a valid frame.
+        peer table is updated for every datagram that held a message passed on
+        (with signing on: a correctly signed one).
         """
         out: list[tuple[mavlink2.MAVLink_message, Address]] = []
         st = self.stats
+        if self.signer is not None:
+            self.signer.clock(t)
         nbytes = 0
         limited = True
+        self._budget = self.max_frames
         for _ in range(self.max_datagrams):
-            if nbytes >= self.max_bytes:
+            if nbytes >= self.max_bytes or self._budget <= 0:
                 break
             try:
                 n, addr = self.sock.recvfrom_into(self._buf)
@@ -139,19 +178,30 @@ class UdpTransport:
             st["rx_limited_polls"] += 1  # input may be waiting: read next poll
         return out
 
-    def parse_datagram(self, data: bytes) -> list[mavlink2.MAVLink_message]:
-        """The valid messages in one datagram (counted like received ones)."""
+    def parse_datagram(self, data: bytes,
+                       addr: Address = ("", 0)) -> list[mavlink2.MAVLink_message]:
+        """The messages passed on from one datagram (counted like received ones,
+        with a fresh frame budget; ``addr`` as if it came from there)."""
         out: list = []
-        self._parse(bytes(data), ("", 0), out)
+        self._budget = self.max_frames
+        st = self.stats
+        st["rx_datagrams"] += 1
+        st["rx_bytes"] += len(data)
+        if not data:
+            st["rx_empty_datagrams"] += 1
+        self._parse(bytes(data), addr, out)
         return [m for m, _ in out]
 
     def _parse(self, data: bytes, addr: Address, out: list) -> mavlink2.MAVLink_message | None:
+        """Frame one datagram; append the messages passed on to ``out``; return the
+        last one that is authentic (a peer's proof of life), or None."""
         st = self.stats
         i, n = 0, len(data)
         last = None
         dec = self._dec
+        nxt = _Markers(data)
         while i < n:
-            j = _find_marker(data, i)
+            j = nxt.find(i)
             if j < 0:
                 st["rx_junk_bytes"] += n - i
                 break
@@ -160,25 +210,38 @@ class UdpTransport:
             if data[i] == _V2:
                 if n - i < 10:
                     st["rx_truncated"] += 1
+                    st["rx_junk_bytes"] += n - i
                     break
-                flen = data[i + 1] + 12 + (13 if data[i + 2] & _SIGNED else 0)
+                signed = bool(data[i + 2] & _SIGNED)
+                flen = data[i + 1] + 12 + (13 if signed else 0)
             else:
                 if n - i < 6:
                     st["rx_truncated"] += 1
+                    st["rx_junk_bytes"] += n - i
                     break
+                signed = False
                 flen = data[i + 1] + 8
             if i + flen > n:
                 st["rx_truncated"] += 1
+                st["rx_junk_bytes"] += 1
                 i += 1  # a marker byte inside junk: look for a real frame after it
                 continue
+            if self._budget <= 0:
+                st["rx_frame_budget_cuts"] += 1
+                st["rx_junk_bytes"] += n - i
+                break
+            self._budget -= 1
+            frame = data[i:i + flen]
             try:
-                msg = dec.decode(bytearray(data[i:i + flen]))
+                msg = dec.decode(bytearray(frame))
             except mavlink2.MAVError as exc:
                 st["rx_bad_crc" if "CRC" in str(exc) else "rx_truncated"] += 1
+                st["rx_junk_bytes"] += 1
                 i += 1
                 continue
             except Exception:  # a header pymavlink cannot unpack
                 st["rx_truncated"] += 1
+                st["rx_junk_bytes"] += 1
                 i += 1
                 continue
             if isinstance(msg, mavlink2.MAVLink_unknown):
@@ -186,19 +249,54 @@ class UdpTransport:
                 # it whole only when a frame (or the datagram's end) follows it.
                 st["rx_unknown_msgid"] += 1
                 end = i + flen
-                i = end if end == n or data[end] in _MARKERS else i + 1
+                if end == n or data[end] in _MARKERS:
+                    st["rx_unknown_bytes"] += flen
+                    i = end
+                else:
+                    st["rx_junk_bytes"] += 1
+                    i += 1
                 continue
             i += flen
-            st["rx_msgs"] += 1
-            out.append((msg, addr))
-            last = msg
+            st["rx_frames"] += 1
+            st["rx_frame_bytes"] += flen
+            if self._accept(msg, frame, signed, addr):
+                st["rx_msgs"] += 1
+                out.append((msg, addr))
+                if self.signer is None or msg._signed:
+                    last = msg
         return last
+
+    def _accept(self, msg: mavlink2.MAVLink_message, frame: bytes, signed: bool,
+                addr: Address) -> bool:
+        """Signing and system-id checks of one CRC-valid frame (refusals counted)."""
+        st = self.stats
+        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        msg._signed = False
+        if self.signer is not None:
+            verdict = self.signer.check(frame, msg.get_msgId(), signed, sysid, compid)
+            if verdict == signing.OK:
+                msg._signed = True
+                msg._link_id = frame[-signing.SIG_BLOCK]
+            elif verdict == signing.UNSIGNED_ALLOWED:
+                st["rx_unsigned_allowed"] += 1
+            else:
+                st[_VERDICT_STAT[verdict]] += 1
+                return False
+        if sysid == self.sysid:
+            # nothing else of our system is on the ground link: our own frames
+            # come back only from our own port (an endpoint that is us)
+            if compid == self.compid and addr[1] == self._port:
+                st["rx_looped_back"] += 1
+            else:
+                st["rx_spoofed_sysid"] += 1
+            return False
+        return True
 
     def _heard(self, addr: Address, t: float, sysid: int, compid: int) -> None:
         p = self.peers.get(addr)
         if p is None:
-            if sysid == self.sysid and compid == self.compid:
-                return  # our own frames looped back: not a ground station
+            if sysid == self.sysid:
+                return  # our own system's id: never a ground station
             self.peers[addr] = Peer(addr, t, sysid, compid)
             self.stats["peers_added"] += 1
             self._rebuild_dests()
@@ -230,7 +328,12 @@ class UdpTransport:
         Send errors (a full buffer, an unreachable port) are counted, not raised.
         """
         mav = self.mav
+        sg = self.signer
+        if sg is not None:
+            sg.before_pack(mav)
         buf = msg.pack(mav)
+        if sg is not None:
+            sg.after_pack(mav)
         mav.seq = (mav.seq + 1) % 256  # pymavlink advances it only in MAVLink.send()
         st = self.stats
         st["tx_msgs"] += 1
@@ -247,11 +350,24 @@ class UdpTransport:
         self.sock.close()
 
 
-def _find_marker(data: bytes, i: int) -> int:
-    a = data.find(_MARKERS[1], i)
-    b = data.find(_MARKERS[0], i)
-    if a < 0:
-        return b
-    if b < 0:
-        return a
-    return min(a, b)
+class _Markers:
+    """The next protocol marker at or after a position (each byte scanned once)."""
+
+    __slots__ = ("data", "v1", "v2")
+
+    def __init__(self, data: bytes):
+        self.data = data
+        self.v1 = data.find(_MARKERS[0])
+        self.v2 = data.find(_MARKERS[1])
+
+    def find(self, i: int) -> int:
+        if 0 <= self.v1 < i:
+            self.v1 = self.data.find(_MARKERS[0], i)
+        if 0 <= self.v2 < i:
+            self.v2 = self.data.find(_MARKERS[1], i)
+        a, b = self.v2, self.v1
+        if a < 0:
+            return b
+        if b < 0:
+            return a
+        return min(a, b)
