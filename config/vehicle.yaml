@@ -22,11 +22,43 @@ commander:
     elevon_right_deg: -20.0
     flap_deg: 40.0
     throttle: 0.0
-  # Failsafe source -> action (none < hold < terminate). `none` flies on.
-  failsafe_actions:
-    link_lost: hold           # ground link lost (issue 11)
-    task_fault: hold          # the control chain down (a chain task isolated by the executive)
   history: 64                 # transitions kept for the log and telemetry
+
+# ---------------------------------------------------------------------- failsafe
+# flightsw/failsafe.py, docs/failsafe.md: each source is set once its detector's
+# condition has held for trigger_s and cleared once it has been gone for
+# clear_s; the action in force is the most severe of the sources set
+# (none < hold < terminate; `none` flies on and reports). A clear lowers the
+# level; the mode stays (a hold entered by a failsafe stays a hold until
+# commanded). Every set and clear is a STATUSTEXT and is in the flight log.
+failsafe:
+  link_lost:
+    # No ground-station HEARTBEAT (MAV_TYPE_GCS) for timeout_s, counted only
+    # once a first one was seen. QGroundControl and MAVSDK send 1 Hz; PX4's
+    # default data-link loss timeout (COM_DL_LOSS_T) is 10 s; 5 s is five
+    # missed heartbeats.
+    timeout_s: 5.0
+    trigger_s: 0.0
+    clear_s: 2.0              # two heartbeat periods back before the link counts again
+    action: hold
+  nav_lost:
+    # The nav gate's timeout (navgate.timeout_s; a killed or stale simulator
+    # is one). Its action is navgate.action (terminate, or hold_trim: a hold).
+    trigger_s: 0.0
+    clear_s: 1.0              # good nav this long (after the gate's own recovery)
+  task_fault:
+    # The control chain down: a chain task isolated by the executive (the
+    # outputs are already at the HAL's failsafe set).
+    trigger_s: 0.0
+    clear_s: 1.0
+    action: hold
+  surface_stuck:
+    # A surface stuck (detected by the control chain, or declared): the
+    # allocator flies around it; reported, the mission goes on.
+    trigger_s: 0.0
+    clear_s: 0.0
+    action: none
+  history: 64                 # events kept for the log and telemetry
 
 # ------------------------------------------------------------------------ prearm
 # flightsw/prearm.py: the checks an arm needs; each failure is named.

@@ -25,9 +25,10 @@ per-tick path takes only when something is queued.
 
 Failsafes (:meth:`Commander.failsafe`) carry an action ordered by severity,
 ``none < hold < terminate``. The level in force only rises; it falls only by
-an explicit :meth:`Commander.failsafe_clear` (the failsafe state machine owns
-the clear conditions). While a hold or worse is in force ``mission`` is
-refused and an arm enters ``hold``; a terminate in force refuses an arm.
+an explicit :meth:`Commander.failsafe_clear` (the failsafe state machine,
+:mod:`flightsw.failsafe`, owns the sources and their set and clear
+conditions). While a hold or worse is in force ``mission`` is refused and an
+arm enters ``hold``; a terminate in force refuses an arm.
 
 See ``docs/commander.md`` for the state diagram and the config keys.
 """
@@ -82,8 +83,6 @@ class FailsafeAction(IntEnum):
 
 
 ACTION_NAMES = ("none", "hold", "terminate")
-# Failsafe sources whose action is configured under ``commander.failsafe_actions``.
-FAILSAFE_SOURCES = ("link_lost", "task_fault")
 
 
 class Cause(IntEnum):
@@ -191,7 +190,6 @@ class CommanderConfig:
     on_arm: Mode  # MISSION (when the mission is valid, else HOLD) or HOLD
     in_air: InAirConfig
     termination_outputs: np.ndarray  # (5,) actuator order, rad and throttle 0..1, read-only
-    failsafe_actions: dict[str, FailsafeAction]
     history: int
 
 
@@ -207,7 +205,7 @@ def default_vehicle_config() -> Path:
 def parse_commander_config(data: dict[str, Any], path: str | Path = "<dict>") -> CommanderConfig:
     """Validate the ``commander:`` section of a vehicle config mapping."""
     sec = Section(data, path).section("commander")
-    sec.only(("on_arm", "in_air", "termination", "failsafe_actions", "history"))
+    sec.only(("on_arm", "in_air", "termination", "history"))
     on_arm = sec.str("on_arm", choices=("mission", "hold"))
     ia = sec.section("in_air")
     ia.only(("min_airspeed_m_s", "min_height_m", "ground_altitude_m"))
@@ -223,13 +221,9 @@ def parse_commander_config(data: dict[str, Any], path: str | Path = "<dict>") ->
         out[i] = term.float(key, min=-90.0, max=90.0) * DEG
     out[N_ACT - 1] = term.float("throttle", min=0.0, max=1.0)
     out.flags.writeable = False
-    fa = sec.section("failsafe_actions")
-    fa.only(FAILSAFE_SOURCES)
-    actions = {s: FailsafeAction(ACTION_NAMES.index(fa.str(s, choices=ACTION_NAMES)))
-               for s in FAILSAFE_SOURCES}
     return CommanderConfig(
         source=str(path), on_arm=Mode.MISSION if on_arm == "mission" else Mode.HOLD,
-        in_air=in_air, termination_outputs=out, failsafe_actions=actions,
+        in_air=in_air, termination_outputs=out,
         history=sec.int("history", min=1),
     )
 
@@ -518,15 +512,6 @@ class Commander:
             text = f"failsafe {ACTION_NAMES[action]}: {reason}"
             self._queue_change(t, mode, Cause.FAILSAFE, text, action, reason)
             return CommandResult(True, _ACC, text)
-
-    def failsafe_source(self, t: float, source: str, reason: str) -> CommandResult:
-        """:meth:`failsafe` with the action configured for ``source`` (:data:`FAILSAFE_SOURCES`)."""
-        action = self.cfg.failsafe_actions.get(source)
-        if action is None:
-            return CommandResult(False, ResultCode.UNSUPPORTED,
-                                 f"unknown failsafe source {source!r}; expected one of "
-                                 f"{FAILSAFE_SOURCES}")
-        return self.failsafe(t, action, reason)
 
     def failsafe_clear(self, t: float, reason: str) -> CommandResult:
         """The failsafe conditions are gone: level back to none; the mode stays."""

@@ -59,12 +59,18 @@ RECORD_FIELDS: tuple[tuple[str, str, tuple[int, ...], object, tuple[str, ...] | 
     ("overruns", "<u4", (), "1", None),
     ("events", "<u4", (), "1", None),  # event counter, cumulative
     ("leg", "<i2", (), "1", None),  # mission leg index, -1 none
+    # failsafe sources in force (bit mask in flightsw.failsafe.SOURCES order)
+    ("failsafe_flags", "<u2", (), "bitmask", None),
     ("mode", "u1", (), "enum", None),  # commander mode code (the log header names them)
     ("armed", "u1", (), "bool", None),
     ("nav_status", "u1", (), "enum", None),  # nav gate status code
     ("saturated", "u1", (), "bool", None),  # some allocator input held at a binding bound
     ("mission_done", "u1", (), "bool", None),  # the loaded mission's last leg is over
-    ("_pad", "u1", (1,), "", None),  # to 528 bytes; always zero
+    # failsafe action level in force (flightsw.commander.ACTION_NAMES)
+    ("failsafe", "u1", (), "enum", None),
+    # surfaces the allocator flies around as stuck (bit i: actuator i)
+    ("stuck", "u1", (), "bitmask", None),
+    ("_pad", "u1", (5,), "", None),  # to 536 bytes; always zero
 )
 
 RECORD_DTYPE = np.dtype([(n, t, s) if s else (n, t) for n, t, s, _, _ in RECORD_FIELDS])

@@ -42,14 +42,25 @@ the configured flight-termination output set on the outputs.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from flightsw.commander import Commander, FailsafeAction, Mode, load_commander_config
+from flightsw.failsafe import (
+    LINK_LOST,
+    NAV_LOST,
+    SURFACE_STUCK,
+    TASK_FAULT,
+    FailsafeMachine,
+    link_lost,
+    load_failsafe_config,
+    source_names,
+)
 from flightsw.guidance import FF_LEG
-from flightsw.health import CHAIN_FAULT, HealthMonitor, UnmetCounter, collect_inputs
+from flightsw.health import HealthMonitor, UnmetCounter, collect_inputs
 from flightsw.navgate import NavGate, NavPhase
 from flightsw.prearm import load_prearm_config, run_prearm
 from flightsw.record import RecordRing, new_record
@@ -146,6 +157,15 @@ class FlightApp:
             self.chain.enable_resolver(lockstep=bool(hal.lockstep))
         self.force_output = self.arch == "thesis-force"
         self.commander = Commander(load_commander_config())
+        # the failsafe sources (flightsw.failsafe): evaluated by the commander
+        # task every tick and by the health task (the chain's tasks do not run
+        # while the chain is down); a non-blocking lock keeps one evaluator
+        self.failsafe = FailsafeMachine(load_failsafe_config())
+        self._fs_lock = threading.Lock()
+        self._fs_level = FailsafeAction.NONE  # the level last handed to the commander
+        self._fs_timeout = self.failsafe.cfg.link_timeout_s
+        self._link_watch = None  # the ground link (its last_gcs_heartbeat_t), once watched
+        self._fs_nav_action = None  # the nav gate's action the nav_lost source was given
         self.prearm_cfg = load_prearm_config()
         self.gate = NavGate()
         self.health = HealthMonitor()
@@ -270,6 +290,9 @@ class FlightApp:
             "commander": {"mode": MODE_NAMES[st.mode], "failsafe": ACTION_NAMES[st.failsafe],
                           "failsafe_reason": st.failsafe_reason or None,
                           "transitions": [str(tr) for tr in self.commander.history]},
+            "failsafe": {"in_force": source_names(self.failsafe.active),
+                         "action": ACTION_NAMES[self.failsafe.level],
+                         "events": [str(e) for e in self.failsafe.events]},
             "nav_gate": {"dropouts": g.dropouts, "timeouts": g.timeouts,
                          "recoveries": g.recoveries, "rejected_samples": g.rejected,
                          "out_of_envelope_samples": g.out_of_envelope},
@@ -298,24 +321,93 @@ class FlightApp:
         gate = self.gate
         gate.check(hal.read_nav(), t, hal.nav_valid(), hal.nav_age_s())
         self.nav[:] = gate.nav_for_control
-        if gate.action_due and self._active:
-            self._nav_lost(t)
-        elif self._hold_trim and gate.phase == NavPhase.OK:
+        if self._hold_trim and gate.phase == NavPhase.OK:
             self._hold_trim = False  # good data again: the chain flies from here
         if not self._clock_known:
             self.mission_clock_nav = bool(getattr(self.hal, "world_time_from_nav", False)
                                           and not self.hal.lockstep)
             self._clock_known = True
 
-    def _nav_lost(self, t: float) -> None:
-        """The nav gate's timeout: its configured action (off the per-tick path)."""
-        if self.gate.action == "terminate":
-            self.commander.failsafe(t, FailsafeAction.TERMINATE, "nav lost: gate timeout")
-        else:
+    # ------------------------------------------------------------ failsafes
+    def watch_ground_link(self, link) -> None:
+        """The ground link whose ``last_gcs_heartbeat_t`` (HAL time, ``-inf``
+        before the first) is the ``link_lost`` detector's input."""
+        self._link_watch = link
+
+    def failsafe_conditions(self, t: float) -> int:
+        """The detectors' raw conditions now (:data:`flightsw.failsafe.SOURCES` bits)."""
+        raw = 0
+        lw = self._link_watch
+        if lw is not None and link_lost(t, lw.last_gcs_heartbeat_t, self._fs_timeout):
+            raw |= LINK_LOST
+        gate = self.gate
+        # armed (terminate too: a nav loss that ended in terminate stays in force)
+        if self._status.armed and gate.phase == NavPhase.TIMEOUT:
+            if gate.action is not self._fs_nav_action:  # the gate was replaced
+                self._fs_nav_action = gate.action
+                self.failsafe.set_action("nav_lost", FailsafeAction.TERMINATE
+                                         if gate.action == "terminate" else FailsafeAction.HOLD)
+            raw |= NAV_LOST
+        exe = self._exe
+        if exe is not None and not exe.chain_ok:
+            raw |= TASK_FAULT
+        if self.chain_stuck_mask():
+            raw |= SURFACE_STUCK
+        return raw
+
+    def chain_stuck_mask(self) -> int:
+        """Surfaces the allocator flies around as stuck (bit i: actuator i)."""
+        return int(getattr(self.chain, "stuck_mask", 0))
+
+    def _failsafe_eval(self, t: float) -> None:
+        if not self._fs_lock.acquire(blocking=False):
+            return  # the other evaluator is at it (real time: health on its thread)
+        try:
+            if self.failsafe.update(t, self.failsafe_conditions(t), self._failsafe_detail):
+                self._failsafe_changed(t)
+        finally:
+            self._fs_lock.release()
+
+    def _failsafe_detail(self, name: str) -> str:
+        """The detector's text for a source being set or cleared (off the tick path)."""
+        if name == "link_lost":
+            lw = self._link_watch
+            last = lw.last_gcs_heartbeat_t if lw is not None else float("-inf")
+            return f"last ground-station heartbeat {last:.1f} s, timeout {self._fs_timeout:g} s"
+        if name == "nav_lost":
+            hal = self.hal
+            why = f"no good nav for {self.gate.dropout_s:.2f} s"
+            if getattr(hal, "link_ok", True) is False:
+                why += " (simulator link lost)"
+            return why
+        if name == "task_fault":
+            exe = self._exe
+            bad = [n for n, st in (exe.health().items() if exe is not None else ())
+                   if st not in ("ok", "disabled", "unbound")]
+            return "chain down: " + (", ".join(bad) or "isolated")
+        if name == "surface_stuck":
+            from src_common.state import ACT_NAMES
+
+            m = self.chain_stuck_mask()
+            return ", ".join(n for i, n in enumerate(ACT_NAMES) if m >> i & 1)
+        return ""
+
+    def _failsafe_changed(self, t: float) -> None:
+        """Sources set or cleared: hand the new level to the commander (between ticks)."""
+        fs = self.failsafe
+        com = self.commander
+        level = fs.level
+        if fs.active & NAV_LOST and self.gate.action != "terminate":
             # hold_trim: surfaces and throttle to the scheduled trim until good
             # data return, then hold from where the aircraft is
             self._hold_trim = True
-            self.commander.failsafe(t, FailsafeAction.HOLD, "nav lost: trim held")
+        if level > self._fs_level:
+            com.failsafe(t, level, fs.reason())
+        elif level < self._fs_level:
+            com.failsafe_clear(t, fs.events[-1].source + " cleared")
+            if level > FailsafeAction.NONE:
+                com.failsafe(t, level, fs.reason())
+        self._fs_level = level
 
     def _clock(self, t: float) -> float:
         return float(self.nav[NAV_T]) if self.mission_clock_nav else t
@@ -324,6 +416,7 @@ class FlightApp:
         port = self.port
         if port is not None:
             port.service(t)  # the ground's requests, between ticks, before the commander
+        self._failsafe_eval(t)
         st = self._status = self.commander.tick(t)
         mode = st.mode
         active = mode == Mode.MISSION or mode == Mode.HOLD
@@ -555,6 +648,9 @@ class FlightApp:
                     if self._status.mode == Mode.MISSION else -1)
         r["mission_done"] = self._mission_done_sent  # until the next mission start
         r["health"] = self.health_word
+        r["failsafe_flags"] = self.failsafe.active
+        r["failsafe"] = self._fs_level
+        r["stuck"] = self.chain_stuck_mask()
         exe = self._exe
         if exe is not None:
             r["slips"] = exe.slips
@@ -575,11 +671,9 @@ class FlightApp:
         mon = self.health
         self.health_word = mon.update(t, collect_inputs(self._exe, self.gate, self.hal,
                                                         self.unmet_count))
-        # a fault of the control chain is the commander's task_fault source; a
-        # low-rate task restarting (telemetry, the log) is reported, not acted on
-        for ev in mon.last_events:
-            if ev.set and ev.flag == CHAIN_FAULT:
-                self.commander.failsafe_source(t, "task_fault", f"{ev.name}: {ev.detail}")
+        # the chain's tasks do not run while it is down: the task_fault source
+        # is judged here too (a low-rate task restarting is reported, not acted on)
+        self._failsafe_eval(t)
 
     def bind(self, exe) -> None:
         if abs(exe.period - self.dt) > 1e-12:

@@ -103,6 +103,7 @@ class VehicleLinkPort:
         self._ev_base = 0  # sequence number of _events[0]
         self._cmd_seq = 0
         self._health_seen = 0
+        self._failsafe_seen = 0
         self.requests = 0
         self.refused = 0
         self.failed = 0  # requests that raised (a bug): answered FAILED, the chain flies on
@@ -179,6 +180,15 @@ class VehicleLinkPort:
                 self._events.append((SEV_WARNING if e.set else SEV_NOTICE,
                                      f"{e.t:.2f} s: health {e.name} "
                                      f"{'set' if e.set else 'cleared'} ({e.detail})"))
+        fs = app.failsafe
+        new = fs.event_count - self._failsafe_seen
+        if new > 0:
+            self._failsafe_seen = fs.event_count
+            for e in fs.events_since(fs.event_count - new):
+                sev = SEV_NOTICE
+                if e.set:
+                    sev = SEV_CRITICAL if e.level > 0 else SEV_WARNING
+                self._events.append((sev, str(e)))
         extra = len(self._events) - 256
         if extra > 0:
             del self._events[:extra]

@@ -12,7 +12,6 @@ import pytest
 
 from flightsw.commander import (
     ACTION_NAMES,
-    FAILSAFE_SOURCES,
     MODE_NAMES,
     Cause,
     Commander,
@@ -40,7 +39,6 @@ def cfg_dict(**over) -> dict:
         "in_air": {"min_airspeed_m_s": 15.0, "min_height_m": 5.0, "ground_altitude_m": 100.0},
         "termination": {"rudder_deg": 10.0, "elevon_left_deg": 20.0, "elevon_right_deg": -15.0,
                         "flap_deg": 30.0, "throttle": 0.25},
-        "failsafe_actions": {"link_lost": "hold", "task_fault": "terminate"},
         "history": 64,
     }
     c.update(over)
@@ -324,18 +322,6 @@ def test_failsafe_never_arms():
         False, ResultCode.DENIED, "failsafe terminate in force (task fault)")
 
 
-def test_failsafe_source_uses_configured_action():
-    c = armed(MISSION)
-    assert c.failsafe_source(2.0, "link_lost", "no heartbeat 5 s").reason == (
-        "failsafe hold: no heartbeat 5 s")
-    assert c.failsafe_source(2.0, "task_fault", "controller isolated").reason == (
-        "failsafe terminate: controller isolated")
-    r = c.failsafe_source(2.0, "cosmic_rays", "?")
-    assert (r.accepted, r.code) == (False, ResultCode.UNSUPPORTED)
-    assert c.tick(2.01).mode == TERMINATE
-    assert [e.to_mode for e in c.history[-2:]] == [HOLD, TERMINATE]
-
-
 # ------------------------------------------------------------------ ticks
 
 
@@ -447,7 +433,6 @@ def test_in_air_decision():
 def test_repo_config_loads():
     cfg = load_commander_config()
     assert cfg.source.endswith("vehicle.yaml")
-    assert set(cfg.failsafe_actions) == set(FAILSAFE_SOURCES)
     assert cfg.termination_outputs.shape == (5,)
     assert 0.0 <= cfg.termination_outputs[4] <= 1.0
 
@@ -464,11 +449,7 @@ def test_repo_config_loads():
      "commander.termination.aileron_deg"),
     (dict(termination={"rudder_deg": 0, "elevon_left_deg": 0, "elevon_right_deg": 0,
                        "throttle": 0}), "commander.termination.flap_deg"),
-    (dict(failsafe_actions={"link_lost": "land", "task_fault": "hold"}),
-     "commander.failsafe_actions.link_lost"),
-    (dict(failsafe_actions={"link_lost": "hold"}), "commander.failsafe_actions.task_fault"),
-    (dict(failsafe_actions={"link_lost": "hold", "task_fault": "hold", "gps": "hold"}),
-     "commander.failsafe_actions.gps"),
+    (dict(failsafe_actions={"link_lost": "hold"}), "commander.failsafe_actions"),
     (dict(mode="x"), "commander.mode"),
 ])
 def test_config_errors_name_file_and_key(tmp_path, over, key):

@@ -86,7 +86,7 @@ def test_round_trip_of_every_field_and_the_header(tmp_path):
     assert log.meta == meta and log.mode_names == MODES and log.mode_name(2) == "hold"
     assert log.mode_name(9) == "mode9"
     h = log.header
-    assert h["version"] == [1, 0] and h["itemsize"] == 528 and h["byteorder"] == "little"
+    assert h["version"] == [1, 0] and h["itemsize"] == 536 and h["byteorder"] == "little"
     assert h["elements"]["u_cmd"] == list(S.ACT_NAMES)
     assert h["units"]["nav"][S.NAV_ALT] == "m" and h["units"]["t"] == "s"
 
@@ -104,7 +104,7 @@ def test_file_layout_is_the_documented_one(tmp_path):
     c = 20 + hlen
     magic, crc, count, reserved = struct.unpack_from("<4sIII", data, c)
     assert (magic, count, reserved) == (b"SRCK", 5, 0)
-    assert zlib.crc32(data[c + 8:]) == crc and len(data) == c + 16 + 5 * 528
+    assert zlib.crc32(data[c + 8:]) == crc and len(data) == c + 16 + 5 * 536
     assert np.frombuffer(data, RECORD_DTYPE, 5, c + 16).tobytes() == recs.tobytes()
     assert FILE_HEAD.size == 20 and CHUNK_HEAD.size == 16
 

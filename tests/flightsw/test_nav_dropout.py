@@ -209,5 +209,7 @@ def test_nav_frozen_mid_flight_in_sitl(tmp_path):
     assert summary["final_mode"] == "terminate"
     # reported as a failsafe during the flight: exit status 1 (docs/launchers.md)
     assert summary["failsafe_during_flight"] is True and rc == 1
-    assert summary["failsafe_reason"] == "terminate: nav lost: gate timeout"
+    assert summary["failsafe_reason"] == (
+        f"terminate: nav_lost: no good nav for {cfg.timeout_s:.2f} s")
+    assert summary["vehicle"]["failsafe"]["in_force"] == ["nav_lost"]
     assert summary["vehicle"]["nav_gate"]["timeouts"] == 1
