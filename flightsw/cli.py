@@ -74,6 +74,18 @@ def help_text() -> str:
     return HELP.format(cmd=cmd, commands=rows, sim=sim)
 
 
+def _stuck_arg(text: str) -> tuple[str, float | None]:
+    """``--stuck SURFACE[@T]`` (:func:`flightsw.control.stuck.parse_stuck_arg`)."""
+    import argparse
+
+    from flightsw.control.stuck import parse_stuck_arg
+
+    try:
+        return parse_stuck_arg(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix(f"--stuck {text}: ")) from None
+
+
 def scenario_main(argv: list[str]) -> int:
     """``flightsw scenario``: one closed-loop scenario in-process."""
     from flightsw.control.schedule import ARCHS
@@ -97,6 +109,11 @@ def scenario_main(argv: list[str]) -> int:
                     help="simulated seconds (default: the scenario's)")
     ap.add_argument("--resolve", action="store_true",
                     help="online re-design when the flight condition moves (off the control path)")
+    ap.add_argument("--stuck", type=_stuck_arg, default=None, metavar="SURFACE[@T]",
+                    help="stick SURFACE (rudder, elevon_left, elevon_right, flap) at its "
+                         "position at T s (default: the start of the first turn or descent "
+                         "leg); the flight software finds it from the feedback and flies "
+                         "around it (lq-alloc); the stuck leg's metrics are reported")
     ap.add_argument("--json", action="store_true", help="print the metrics as JSON")
     ap.add_argument("--plot", metavar="DIR", help="write figures like the thesis' into DIR")
     a = ap.parse_args(argv)
@@ -106,9 +123,12 @@ def scenario_main(argv: list[str]) -> int:
         return 0
     if not a.name:
         ap.error("a scenario name is required (or --list)")
+    if a.stuck is not None and a.arch != "lq-alloc":
+        ap.error(f"--stuck: only lq-alloc re-allocates around a stuck surface, not {a.arch}")
     scn = load_scenario(a.name)
     res = fly(scn, arch=a.arch, actuators=a.actuators, turbulence=a.turbulence, seed=a.seed,
-              duration_s=a.duration, resolve=a.resolve, turbulence_start=a.turbulence_start)
+              duration_s=a.duration, resolve=a.resolve, turbulence_start=a.turbulence_start,
+              stuck=a.stuck)
     m = res["metrics"]
     m["thesis"] = scn.thesis
     if a.plot:

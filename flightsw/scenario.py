@@ -133,10 +133,30 @@ def start_state(af, sched: GainSchedule, mission):
     return tr, xs
 
 
+def default_stuck_time(mission) -> float:
+    """Start of the mission's first turn or descent leg, s (else of its second leg, else 0)."""
+    for leg, t0 in zip(mission.legs, mission.leg_start_s, strict=False):
+        if leg.kind in ("turn", "descent"):
+            return float(t0)
+    return float(mission.leg_start_s[1]) if len(mission.leg_start_s) > 1 else 0.0
+
+
+def leg_at(mission, t: float) -> tuple[int, float, float]:
+    """``(leg index, start s, end s)`` of the leg flown at mission time ``t``."""
+    starts = list(mission.leg_start_s) + [mission.duration_s]
+    k = 0
+    for j in range(len(mission.legs)):
+        if starts[j] <= t + 1e-9:
+            k = j
+    return k, float(starts[k]), float(starts[k + 1])
+
+
 def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
         turbulence: str = "none", seed: int = 0, duration_s: float | None = None,
         record: bool = True, resolve: bool = False,
-        turbulence_start: str | None = None) -> dict:
+        turbulence_start: str | None = None,
+        stuck: tuple[str, float | None] | None = None,
+        stop_at_leg_end: bool = False) -> dict:
     """Fly one scenario; returns ``{"metrics": ..., "log": ...}``.
 
     The flight software is the vehicle application (:mod:`flightsw.vehicle`)
@@ -145,6 +165,15 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
     applied at a deterministic time, so the run stays reproducible).
     ``turbulence_start`` overrides the scenario's (``"stationary"`` or
     ``"rest"``).
+
+    ``stuck = (surface, T)``: the simulator sticks the surface (rudder,
+    elevon_left, elevon_right, flap) at its position at time ``T`` s (None:
+    the start of the mission's first turn or descent leg,
+    :func:`default_stuck_time`); the flight software is not told and finds it
+    from the surface feedback (:mod:`flightsw.control.stuck`). The metrics
+    get a ``stuck`` entry: the surface, when it stuck and where, when the
+    flight software detected it, and the metrics of the leg it stuck in
+    (:func:`leg_metrics`). ``stop_at_leg_end`` ends the flight with that leg.
     """
     from flightsw.executive import Executive, load_executive_config
     from flightsw.hal.config import load_sitl_config
@@ -154,6 +183,9 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
 
     if arch not in ARCHS:
         raise ValueError(f"--arch must be one of {ARCHS}")
+    if stuck is not None and arch != "lq-alloc":
+        raise ValueError(f"--stuck: only lq-alloc re-allocates around a stuck surface, not "
+                         f"{arch}")
     if turbulence not in TURBULENCE:
         raise ValueError(f"--turbulence must be one of {TURBULENCE}")
     tstart = scn.turbulence_start if turbulence_start is None else turbulence_start
@@ -185,6 +217,17 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
         raise ConfigError(scn.source, "mission", f"arming refused at the scenario's start: "
                           f"{res.reason}")
     T = scn.duration_s if duration_s is None else duration_s
+    stuck_info = None
+    if stuck is not None:
+        name, t_stick = stuck
+        t_stick = default_stuck_time(app.mission) if t_stick is None else float(t_stick)
+        hal.stick_surface(name, t_stick)
+        leg, t_leg0, t_leg1 = leg_at(app.mission, t_stick)
+        stuck_info = {"surface": name, "at_s": t_stick, "leg": leg,
+                      "leg_kind": app.mission.legs[leg].kind, "leg_start_s": t_leg0,
+                      "leg_end_s": t_leg1}
+        if stop_at_leg_end:
+            T = min(T, t_leg1)
     n = int(round(T / scn.dt))
     # The record of tick k holds the nav the chain used (before the step its
     # command makes); the surfaces, thrust and alpha that command produced are
@@ -227,6 +270,26 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
            "thrust": log_thrust[:n], "unmet": log_unmet[:n], "alpha": log_alpha[:n],
            "saturated": log_sat[:n], "flap_from_trim": log_flap[:n]}
     metrics = score(scn, af, log, arch)
+    metrics["departed"] = bool(n < int(round(T / scn.dt)))
+    if stuck_info is not None:
+        chain = app.chain
+        i = ("rudder", "elevon_left", "elevon_right", "flap").index(stuck_info["surface"])
+        pos = sim.stuck_position[i] if sim.stuck[i] else math.nan
+        t_det = chain.stuck_t if chain.stuck_mask & (1 << i) else math.nan
+        t0 = stuck_info["at_s"]
+        t1 = min(stuck_info["leg_end_s"], float(n * scn.dt))
+        stuck_info.update({
+            "position_deg": float(pos / DEG),
+            "detected": bool(chain.stuck_mask & (1 << i)),
+            "detected_at_s": float(t_det),
+            "detection_delay_s": float(t_det - t0),
+            "reason": chain.stuck_reason,
+            "departed": metrics["departed"],
+            "leg_completed": bool(not metrics["departed"]
+                                  and n * scn.dt >= stuck_info["leg_end_s"] - 0.5 * scn.dt),
+            "leg_metrics": leg_metrics(af, log, t0, t1, scn.dt),
+        })
+        metrics["stuck"] = stuck_info
     metrics.update({"scenario": scn.name, "arch": arch, "actuators": actuators,
                     "turbulence": turbulence, "turbulence_start": tstart, "seed": seed,
                     "duration_s": float(n * scn.dt),
@@ -237,6 +300,46 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
                     "executive": {"ticks": exe.ticks, "slips": exe.slips,
                                   "chain_faults": exe.chain_faults}})
     return {"metrics": metrics, "log": log if record else None}
+
+
+def leg_metrics(af, log: dict, t0: float, t1: float, dt: float) -> dict:
+    """Metrics of the flight between times ``t0`` and ``t1`` (a leg, or its rest).
+
+    ``max_path_error_m`` (horizontal distance to the reference),
+    ``max_cross_track_m``, ``max_alt_error_m``, ``max_bank_error_deg``,
+    ``time_at_limit_s`` (a surface within 0.01 deg of its stop or at its rate
+    limit), ``limit_violations``, ``max_surface_deg`` (rudder and elevons),
+    ``flap_range_deg``, ``saturated_fraction`` (the allocator left demand
+    unmet), over the ticks in ``[t0, t1)``.
+    """
+    t = log["t"]
+    sel = (t >= t0 - 0.5 * dt) & (t < t1 - 0.5 * dt)
+    if not sel.any():
+        return {}
+    x, ref, surf = log["x"][sel], log["ref"][sel], log["surfaces"]
+    k = np.nonzero(sel)[0]
+    s_prev = surf[np.maximum(k - 1, 0)]
+    surf = surf[sel]
+    act = af.actuators
+    lim = np.array([act.rudder_limit_rad, act.elevon_limit_rad, act.elevon_limit_rad,
+                    act.flap_max_rad])
+    rate = (surf - s_prev) / dt
+    at_limit = (np.abs(surf) >= lim - 0.01 * DEG) | (np.abs(rate) >= 0.999 * act.rate_limit_rad_s)
+    viol = (np.abs(surf) > lim + 1e-9) | (np.abs(rate) > act.rate_limit_rad_s * (1 + 1e-6) + 1e-9)
+    psi_r = ref[:, 8]
+    cross = -np.sin(psi_r) * (x[:, 0] - ref[:, 0]) + np.cos(psi_r) * (x[:, 1] - ref[:, 1])
+    return {
+        "duration_s": float(sel.sum() * dt),
+        "max_path_error_m": float(np.max(np.hypot(x[:, 0] - ref[:, 0], x[:, 1] - ref[:, 1]))),
+        "max_cross_track_m": float(np.max(np.abs(cross))),
+        "max_alt_error_m": float(np.max(np.abs(x[:, 2] - ref[:, 2]))),
+        "max_bank_error_deg": float(np.max(np.abs(x[:, 6] - ref[:, 6])) / DEG),
+        "time_at_limit_s": float(np.count_nonzero(at_limit.any(axis=1)) * dt),
+        "limit_violations": int(np.count_nonzero(viol.any(axis=1))),
+        "max_surface_deg": float(np.max(np.abs(surf[:, :3])) / DEG),
+        "flap_range_deg": [float(np.min(surf[:, 3]) / DEG), float(np.max(surf[:, 3]) / DEG)],
+        "saturated_fraction": float(np.mean(log["saturated"][sel])),
+    }
 
 
 def score(scn: Scenario, af, log: dict, arch: str) -> dict:

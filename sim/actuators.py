@@ -28,6 +28,13 @@ position to the stops. Consequences:
 * only the instants of entering and leaving saturation carry an O(h) error.
 
 ``mode = "instant"`` replaces all of this by ``x = clip(command)`` (thesis 6.2).
+
+Stuck surfaces (failure injection, issue 11). :meth:`Actuators.stick` freezes a
+surface where it is: from then on its position is held and its rate is zero
+whatever it is commanded (a jammed linkage or a servo that stopped); the
+others are stepped as before. :meth:`Actuators.unstick` frees it (it starts
+from rest at the stuck position). :meth:`Actuators.reset` frees every
+surface. With nothing stuck the step is the same code, bit for bit.
 """
 
 from __future__ import annotations
@@ -43,6 +50,8 @@ from src_common.state import ELEVON_L, ELEVON_R, FLAP, RUDDER
 
 N_SURF = 4
 SURFACE_NAMES = ("rudder", "elevon_left", "elevon_right", "flap")
+#: the surfaces that can be stuck (:meth:`Actuators.stick`), in surface order
+STICKABLE = SURFACE_NAMES
 _MAX_WN_H = 0.1  # largest wn * h per sub-step: keeps saturation entry/exit accurate
 
 
@@ -55,6 +64,49 @@ def surface_limits(cfg: ActuatorConfig) -> tuple[np.ndarray, np.ndarray]:
     lo[ELEVON_R], hi[ELEVON_R] = -cfg.elevon_limit_rad, cfg.elevon_limit_rad
     lo[FLAP], hi[FLAP] = cfg.flap_min_rad, cfg.flap_max_rad
     return lo, hi
+
+
+def surface_index(surface: int | str) -> int:
+    """Index of a surface given by index (0..3) or name (:data:`SURFACE_NAMES`).
+
+    Raises
+    ------
+    ValueError
+        For anything else, naming the choices.
+    """
+    if isinstance(surface, str):
+        if surface in SURFACE_NAMES:
+            return SURFACE_NAMES.index(surface)
+    elif isinstance(surface, (int, np.integer)) and not isinstance(surface, bool):
+        if 0 <= int(surface) < N_SURF:
+            return int(surface)
+    raise ValueError(f"unknown surface {surface!r}; expected one of {', '.join(SURFACE_NAMES)} "
+                     f"or 0..{N_SURF - 1}")
+
+
+def parse_stick(text: str) -> tuple[str, float | None]:
+    """``SURFACE[@T]`` -> ``(surface name, T s or None)`` (the ``--stuck`` argument).
+
+    Raises
+    ------
+    ValueError
+        With one line naming what is wrong (unknown surface, bad time).
+    """
+    name, sep, when = str(text).partition("@")
+    name = name.strip()
+    if name not in SURFACE_NAMES:
+        raise ValueError(f"unknown surface {name!r} in {text!r}; expected SURFACE[@T] with "
+                         f"SURFACE one of {', '.join(SURFACE_NAMES)}")
+    if not sep:
+        return name, None
+    try:
+        t = float(when)
+    except ValueError:
+        t = math.nan
+    if not (math.isfinite(t) and t >= 0.0):
+        raise ValueError(f"bad time {when!r} in {text!r}; expected SURFACE@T with T seconds "
+                         f">= 0")
+    return name, t
 
 
 def second_order_zoh(wn: float, zeta: float, h: float) -> np.ndarray:
@@ -179,6 +231,9 @@ class Actuators:
         self._zoh = second_order_zoh(wn, cfg.damping, self.h)
         self._pos = np.zeros(N_SURF)
         self._rate = np.zeros(N_SURF)
+        self.stuck = np.zeros(N_SURF, dtype=np.bool_)  # surfaces held where they stuck
+        self.stuck_position = np.zeros(N_SURF)  # rad, where each stuck surface is held
+        self._n_stuck = 0
         self._pos_ro = self._pos.view()
         self._pos_ro.flags.writeable = False
         self._rate_ro = self._rate.view()
@@ -193,6 +248,29 @@ class Actuators:
             self._pos[:] = np.asarray(pos, dtype=float)[:N_SURF]
         np.clip(self._pos, self.lower, self.upper, out=self._pos)
         self._rate[:] = 0.0
+        self.stuck[:] = False
+        self._n_stuck = 0
+
+    def stick(self, surface: int | str) -> float:
+        """Stick ``surface`` (index or name) at its current position; returns it, rad.
+
+        From the next :meth:`step` on it stays there with zero rate, whatever
+        its command. Sticking a stuck surface again keeps its position.
+        """
+        i = surface_index(surface)
+        if not self.stuck[i]:
+            self.stuck[i] = True
+            self.stuck_position[i] = self._pos[i]
+            self._rate[i] = 0.0
+            self._n_stuck += 1
+        return float(self.stuck_position[i])
+
+    def unstick(self, surface: int | str) -> None:
+        """Free a stuck surface (it moves again from rest at its stuck position)."""
+        i = surface_index(surface)
+        if self.stuck[i]:
+            self.stuck[i] = False
+            self._n_stuck -= 1
 
     def step(self, cmd: np.ndarray) -> np.ndarray:
         """Advance one ``dt`` with commands ``cmd`` (rad, surface order; extra
@@ -208,6 +286,11 @@ class Actuators:
         else:
             actuator_step(self._pos, self._rate, cmd, self.lower, self.upper, self.rate_limit,
                           self._zoh, self.n_substeps, self.h)
+        if self._n_stuck:
+            for i in range(N_SURF):
+                if self.stuck[i]:
+                    self._pos[i] = self.stuck_position[i]
+                    self._rate[i] = 0.0
         return self._pos_ro
 
     @property

@@ -344,6 +344,13 @@ class Simulator:
     t : simulated time, s. x : (12,) thesis-order state (Euler even in quaternion
     mode). nav : (N_NAV,) src_common.state layout. surfaces : (4,) actuator positions,
     rad. thrust : N. clamp_mask : aero table clamp bits of the last step.
+    stuck : (4,) bool, the surfaces stuck now (:meth:`stick_surface`).
+
+    Failure injection: :meth:`stick_surface` sticks a surface at the position it
+    has at a given simulated time (now by default): from then on it is held
+    there (``sim.actuators.Actuators.stick``). The schedule survives
+    :meth:`reset` (which frees the surfaces and re-arms it), so a flight
+    restarted from ``t = 0`` sticks the surface again at the same time.
     """
 
     def __init__(self, airframe: Airframe | str | Path = "default", dt: float = 0.01,
@@ -377,6 +384,8 @@ class Simulator:
         from sim.actuators import Actuators
 
         self._actuators = Actuators(act_cfg, self.dt)
+        self._stick_at = np.full(4, math.inf)  # scheduled stick time per surface, s
+        self._stick_armed = False
         self._turb = None
         n = eom.N_QSTATE if self.quat else N_STATE
         self._x = np.zeros(n)
@@ -421,6 +430,56 @@ class Simulator:
     @property
     def throttle(self) -> float:
         return float(self._act5[THROTTLE])
+
+    @property
+    def stuck(self) -> np.ndarray:
+        """Surfaces stuck now (rudder, elevon_left, elevon_right, flap; a copy)."""
+        return self._actuators.stuck.copy()
+
+    @property
+    def stuck_position(self) -> np.ndarray:
+        """Where each stuck surface is held, rad (meaningful where :attr:`stuck`; a copy)."""
+        return self._actuators.stuck_position.copy()
+
+    def stick_surface(self, surface: int | str, at_s: float | None = None) -> None:
+        """Stick ``surface`` (index 0..3 or name) at its position at simulated time ``at_s``.
+
+        ``None``: now. A time in the future is applied at the start of the
+        first step at or after it (half a step of tolerance), at the position
+        the surface has reached then. Raises ValueError for an unknown
+        surface, a non-finite or negative time, or a force-input simulator.
+        """
+        from sim.actuators import surface_index
+
+        i = surface_index(surface)
+        if self.force_input:
+            raise ValueError("a force-input simulator has no surfaces to stick")
+        t = self.t if at_s is None else float(at_s)
+        if not (math.isfinite(t) and t >= 0.0):
+            raise ValueError(f"stick time must be a finite time >= 0 s, got {at_s!r}")
+        self._stick_at[i] = t
+        self._stick_armed = True
+        self._apply_sticks()
+
+    def unstick_surface(self, surface: int | str) -> None:
+        """Cancel a scheduled stick and free the surface if it is stuck."""
+        from sim.actuators import surface_index
+
+        i = surface_index(surface)
+        self._stick_at[i] = math.inf
+        self._actuators.unstick(i)
+
+    def _apply_sticks(self) -> None:
+        act = self._actuators
+        pending = False
+        for i in range(4):
+            if act.stuck[i] or self._stick_at[i] == math.inf:
+                continue
+            if self.t >= self._stick_at[i] - 0.5 * self.dt:
+                act.stick(i)
+            else:
+                pending = True
+        self._stick_armed = pending
 
     def default_trim(self):
         """Level trim at 5000 m, 140 m/s (thesis (5.12)), computed once per simulator."""
@@ -489,6 +548,7 @@ class Simulator:
             self._x[:] = x12
         self._x12[:] = x12
         self._actuators.reset(np.array(u0[:4], dtype=float))
+        self._stick_armed = bool(np.isfinite(self._stick_at).any())
         self._surf[:] = 0.0 if self.force_input else u0[:4]
         self._act5[:4] = self._surf
         self._act5[THROTTLE] = 0.0 if self.force_input else float(u0[THROTTLE])
@@ -528,6 +588,8 @@ class Simulator:
             self._ext[:] = u_cmd
             surf = self._zero_surf
         else:
+            if self._stick_armed:
+                self._apply_sticks()
             pos = self._actuators.step(u_cmd[:4])
             self._surf[:] = pos
             self._act5[:4] = pos

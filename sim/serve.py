@@ -460,6 +460,15 @@ def _int_in(lo: int, hi: int) -> Callable[[str], int]:
     return parse
 
 
+def _stick_arg(text: str) -> tuple[str, float | None]:
+    from sim.actuators import parse_stick
+
+    try:
+        return parse_stick(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 class _Parser(argparse.ArgumentParser):
     """One-line errors, exit code 2."""
 
@@ -533,6 +542,12 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="fault injection: from simulated time S on, every STATE carries the "
                         "nav of time S (a frozen INS, time stamp included); the aircraft "
                         "flies on")
+    p.add_argument("--stuck", type=_stick_arg, action="append", default=None,
+                   metavar="SURFACE[@T]",
+                   help="fault injection: SURFACE (rudder, elevon_left, elevon_right, flap) "
+                        "sticks at the position it has at simulated time T s (default 0) and "
+                        "stays there whatever it is commanded; repeatable. The schedule "
+                        "survives the client's reset")
     return p
 
 
@@ -575,6 +590,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         sim = _make_sim(args)
         _warm_up(sim)
+        for name, at in args.stuck or ():
+            if not hasattr(sim, "stick_surface"):
+                print(f"{prog}: --stuck needs the full model (not --fake)", file=sys.stderr)
+                sock.close()
+                return 2
+            sim.stick_surface(name, 0.0 if at is None else at)
     except BaseException:
         sock.close()
         raise

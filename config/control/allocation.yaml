@@ -54,6 +54,20 @@ solver:
 # while Y, L or N is.
 unmet_threshold: 0.01
 
+# Stuck surfaces (flightsw/control/stuck.py, docs/allocation_guidance.md): a
+# surface whose measured position (the nav's actuator feedback) has stayed
+# within still_deg of one value while being more than residual_deg away from
+# the servo model of its commands, both for persist_s, is stuck: the allocator
+# pins it where it is and re-allocates the others around it. Measured margins
+# are in docs/allocation_guidance.md ("Stuck surfaces").
+stuck:
+  detect: true
+  residual_deg: 0.1
+  still_deg: 0.01
+  persist_s: 0.2
+  # the servo model's sub-step (wn h at most this), as the simulator's
+  model_substep_wn_h: 0.1
+
 # Variants, merged over the settings above (mappings key by key, lists replaced)
 # when a weight set names one (`allocation_variant` in config/control/lq.yaml).
 variants:

@@ -397,6 +397,17 @@ def _box(u_prev, dt, pos_min, pos_max, rate, lo, hi, from_rate):
 
 
 @njit
+def _pin_box(pinned, pin_position, u_prev, lo, hi, from_rate):
+    """Collapse the box of each pinned input onto its pin position."""
+    for i in range(lo.shape[0]):
+        if pinned[i]:
+            lo[i] = pin_position[i]
+            hi[i] = pin_position[i]
+            u_prev[i] = pin_position[i]
+            from_rate[i] = 0
+
+
+@njit
 def _box_qp(H, f, lo, hi, x, state, Hr, rhs, idx, max_iter, tol):
     """Minimise ``0.5 x'Hx - f'x`` over ``lo <= x <= hi`` (primal active set).
 
@@ -608,9 +619,42 @@ class _AllocatorBase:
         self._tau = np.zeros(m)
         self._from_rate = np.zeros(n, dtype=np.int64)
         self._uprev = np.zeros(n)
+        # inputs pinned at a position (a stuck surface): box lo = hi there
+        self.pinned = np.zeros(n, dtype=np.bool_)
+        self.pin_position = np.zeros(n)
+        self._n_pinned = 0
         self.result = AllocationResult(n, m)
         if not self.set_effectiveness(B):
             raise ValueError("B must be finite")
+
+    def pin(self, i: int, position: float | None) -> None:
+        """Pin input ``i`` (column of ``B``) at ``position``, or free it (``None``).
+
+        A pinned input's box is ``lo = hi = position`` every tick (its position
+        and rate limits do not apply: it is where it is), so the solve
+        re-allocates the demand over the other inputs and counts the pinned
+        one's effect ``B_i (position - u0_i)`` as a known input in
+        ``achieved``. It is never reported saturated or rate-limited.
+        Between ticks.
+
+        Raises
+        ------
+        ValueError
+            For an index outside ``0..n-1`` or a non-finite position.
+        """
+        if not 0 <= int(i) < self.n:
+            raise ValueError(f"input index {i} outside 0..{self.n - 1} ({self.config.inputs})")
+        i = int(i)
+        if position is None:
+            self.pinned[i] = False
+        else:
+            if not math.isfinite(position):
+                raise ValueError(f"pin position of {self.config.inputs[i]} must be finite, "
+                                 f"got {position!r}")
+            self.pinned[i] = True
+            self.pin_position[i] = float(position)
+            self._u_last[i] = float(position)
+        self._n_pinned = int(np.count_nonzero(self.pinned))
 
     # -- per-tick setters (no allocation)
 
@@ -648,6 +692,8 @@ class _AllocatorBase:
         ok = math.isfinite(dt) and dt >= 0.0
         _box(up, dt if ok else 0.0, cfg.pos_min, cfg.pos_max, cfg.rate,
              res.lo, res.hi, self._from_rate)
+        if self._n_pinned:
+            _pin_box(self.pinned, self.pin_position, up, res.lo, res.hi, self._from_rate)
         space = self.demand_space if space is None else space
         expected = self.m if space == "virtual" else self.n
         if not ok or demand.shape != (expected,) or not _all_finite(demand):
@@ -833,6 +879,11 @@ class ConstrainedAllocator(_AllocatorBase):
         self._finish()
         res.iterations = abs(it)
         _bind_flags(self._bind, self._from_rate, res.saturated, res.rate_limited)
+        if self._n_pinned:
+            for i in range(self.n):
+                if self.pinned[i]:
+                    res.saturated[i] = False
+                    res.rate_limited[i] = False
         if it < 0:
             res.status = STATUS_MAX_ITER
         else:

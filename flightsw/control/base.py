@@ -123,6 +123,18 @@ class ControllerBase:
         self.K[:] = d.K
         self.redesigned = True
 
+    #: the architecture re-allocates around a stuck surface (:meth:`set_stuck`)
+    supports_stuck = False
+
+    def set_stuck(self, i: int, position: float | None) -> None:
+        """Surface ``i`` (actuator index 0..3) is stuck at ``position`` rad (None: freed).
+
+        Only an architecture with a limit-aware allocator can fly around a
+        stuck surface; this one refuses (ValueError, one line).
+        """
+        raise ValueError(f"architecture {self.arch} cannot re-allocate around a stuck surface "
+                         f"(only lq-alloc can)")
+
     def reset(self, u_now: np.ndarray) -> None:
         """Start from the actuator state ``u_now`` (5, contract order), integrators empty."""
         self.z[:] = 0.0

@@ -21,6 +21,19 @@ carries on through a mode change. Guidance time is one clock for
 :meth:`guide`, :meth:`start_mission`, :meth:`enter_hold` and
 :meth:`mission_done` (the mission flies from the time :meth:`start_mission`
 gives it; 0 until then).
+
+Stuck surfaces (issue 11; :mod:`flightsw.control.stuck`): a surface is stuck
+when declared (:meth:`declare_stuck`, by a ground command or the vehicle
+config) or detected from the nav vector's measured positions against the
+servo model of the commands sent (:class:`~flightsw.control.stuck.StuckDetector`,
+in :meth:`compute`, fed in :meth:`advance`). Either way the controller pins it
+(:meth:`flightsw.control.lq_alloc.LqAllocController.set_stuck`) and the
+allocator flies the remaining controls around it. :attr:`stuck_mask`,
+:attr:`stuck_positions`, :attr:`stuck_seq` and the last event's
+:attr:`stuck_reason` (a constant string), :attr:`stuck_index` and
+:attr:`stuck_t` are for the record, health and STATUSTEXT. Only ``lq-alloc``
+re-allocates; the thesis' architectures refuse a declaration (ValueError) and
+run no detector.
 """
 
 from __future__ import annotations
@@ -31,7 +44,27 @@ import numpy as np
 
 from flightsw.control.factory import make_controller
 from flightsw.control.schedule import GainSchedule
-from src_common.state import NAV_ALPHA, NAV_ALT, NAV_BETA, NAV_MACH, NAV_T, NAV_VT, NAV_X
+from flightsw.control.stuck import (
+    N_SURF,
+    REASON_CLEARED,
+    REASON_DECLARED,
+    REASON_DETECTED,
+    StuckDetector,
+    load_stuck_config,
+    surface_index,
+)
+from src_common.state import (
+    NAV_ACT,
+    NAV_ALPHA,
+    NAV_ALT,
+    NAV_BETA,
+    NAV_MACH,
+    NAV_T,
+    NAV_VT,
+    NAV_X,
+)
+
+_NAV_ACT0 = NAV_ACT.start
 
 
 def trim_feedforward_for(arch: str) -> bool:
@@ -46,7 +79,10 @@ def trim_feedforward_for(arch: str) -> bool:
 class ControlChain:
     """Guidance, controller and allocator of one architecture over one mission."""
 
-    def __init__(self, airframe, sched: GainSchedule, mission, trim_feedforward: bool = True):
+    def __init__(self, airframe, sched: GainSchedule, mission, trim_feedforward: bool = True,
+                 detect_stuck: bool | None = None):
+        """``detect_stuck``: run the stuck-surface detector (None: ``stuck.detect`` of
+        ``config/control/allocation.yaml``); only with real surface feedback."""
         from flightsw.guidance import Guidance
         from src_common.atmosphere import isa
 
@@ -72,6 +108,24 @@ class ControlChain:
         self.gamma = 0.0
         self._t = 0.0  # guidance time of the last guide()
         self._engaged = False  # compute() has run since reset(): the controller flies
+        # stuck surfaces: what is published, and the detector
+        self.stuck_mask = 0  #: bit i set: surface i (actuator order) is stuck
+        self.stuck_positions = np.full(5, math.nan)  #: rad where stuck, NaN elsewhere
+        self.stuck_seq = 0  #: count of stuck events (declared, detected, cleared)
+        self.stuck_reason = ""  #: the last event's reason (a constant string)
+        self.stuck_index = -1  #: the last event's surface
+        self.stuck_t = math.nan  #: the last event's nav time, s
+        self._meas = np.zeros(5)  # the last measured actuator positions
+        self._nav_t = 0.0
+        self.detector = None
+        if self.ctrl.supports_stuck:
+            scfg = load_stuck_config()
+            if scfg.detect if detect_stuck is None else detect_stuck:
+                mode = sched.meta.get("actuators", airframe.actuators.mode)
+                # re-discretised if the ticks are another length
+                dt = sched.meta.get("dt") or 0.01
+                self.detector = StuckDetector(scfg, airframe.actuators, dt,
+                                              instant=(mode == "instant"))
 
     @property
     def output(self) -> np.ndarray:
@@ -79,9 +133,65 @@ class ControlChain:
         return self.ctrl.output
 
     def reset(self, u_now: np.ndarray) -> None:
-        """Start from the actuator state ``u_now`` (5); the next compute() engages."""
+        """Start from the actuator state ``u_now`` (5); the next compute() engages.
+
+        Stuck surfaces stay stuck (and pinned where they are).
+        """
         self.ctrl.reset(u_now)
+        for i in range(N_SURF):
+            if self.stuck_mask & (1 << i):
+                self.ctrl.set_stuck(i, self.stuck_positions[i])
+        if self.detector is not None:
+            self.detector.reset(u_now, self._nav_t)
         self._engaged = False
+
+    # ------------------------------------------------------------ stuck surfaces
+    def declare_stuck(self, surface: int | str, position_rad: float | None = None,
+                      t: float | None = None) -> None:
+        """Surface (index 0..3 or name) stuck at ``position_rad``, or where it was last
+        measured (None); the allocator flies around it from the next tick.
+
+        ``t``: the event's time for :attr:`stuck_t` (default the last nav time).
+        Between ticks. Raises ValueError (one line) for an unknown surface, a
+        non-finite position, or an architecture that cannot re-allocate.
+        """
+        i = surface_index(surface)
+        if not self.ctrl.supports_stuck:
+            self.ctrl.set_stuck(i, position_rad)  # raises, naming the architecture
+        p = self._meas[i] if position_rad is None else float(position_rad)
+        if not math.isfinite(p):
+            raise ValueError(f"stuck position of surface {surface!r} must be finite, "
+                             f"got {position_rad!r}")
+        self._stuck(i, p, REASON_DECLARED, self._nav_t if t is None else t)
+        if self.detector is not None:
+            self.detector.stuck[i] = True  # nothing more to detect on it
+
+    def clear_stuck(self, surface: int | str, t: float | None = None) -> None:
+        """The surface moves again (a ground command): freed in the allocator, the
+        detector re-armed for it. Clearing a surface that is not stuck does nothing."""
+        i = surface_index(surface)
+        if not self.stuck_mask & (1 << i):
+            return
+        self.ctrl.set_stuck(i, None)
+        if self.detector is not None:
+            self.detector.clear(i)
+            self.detector.expected[i] = self._meas[i]
+            self.detector.rate[i] = 0.0
+        self.stuck_mask &= ~(1 << i)
+        self.stuck_positions[i] = math.nan
+        self._event(i, REASON_CLEARED, self._nav_t if t is None else t)
+
+    def _stuck(self, i: int, p: float, reason: str, t: float) -> None:
+        self.ctrl.set_stuck(i, p)
+        self.stuck_mask |= 1 << i
+        self.stuck_positions[i] = p
+        self._event(i, reason, t)
+
+    def _event(self, i: int, reason: str, t: float) -> None:
+        self.stuck_index = i
+        self.stuck_reason = reason
+        self.stuck_t = t
+        self.stuck_seq += 1
 
     def start_mission(self, t: float, nav: np.ndarray) -> None:
         """Fly the loaded mission from guidance time ``t``, anchored where the aircraft is.
@@ -150,6 +260,18 @@ class ControlChain:
             self._engaged = True
             if self.guidance.engage(self._t, nav):
                 self.guide(self._t)
+        a0 = _NAV_ACT0
+        m = self._meas
+        for i in range(5):
+            m[i] = nav[a0 + i]
+        self._nav_t = t = nav[NAV_T]
+        det = self.detector
+        if det is not None:
+            found = det.update(t, m)
+            if found:
+                for i in range(N_SURF):
+                    if found & (1 << i) and not self.stuck_mask & (1 << i):
+                        self._stuck(i, det.position[i], REASON_DETECTED, t)
         r = self.resolver
         if r is not None:
             if not r.started:
@@ -168,5 +290,8 @@ class ControlChain:
     def advance(self, dt: float) -> None:
         """The controller's states over the tick, after :meth:`allocate_commands`:
         the servo model and the engine-lag estimate from what was commanded, and
-        the integrators (held while their channel's demand is unmet)."""
+        the integrators (held while their channel's demand is unmet); the stuck
+        detector's servo model from the same commands."""
         self.ctrl.advance(dt)
+        if self.detector is not None:
+            self.detector.predict(self.ctrl.u_cmd, dt)

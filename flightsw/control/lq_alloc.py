@@ -31,6 +31,18 @@ Flap as a secondary pitch effector
     the elevons' servo), so the design's state stays consistent with the pitch
     moment actually commanded.
 
+Stuck surfaces
+    :meth:`LqAllocController.set_stuck` pins a surface where it is stuck: its
+    allocator box is ``lo = hi = position`` (:meth:`ConstrainedAllocator.pin`),
+    so the allocator re-allocates the LQ's demand over the remaining inputs
+    (the other elevon, the rudder, the flap with the five-input allocation,
+    the throttle) and counts the stuck surface's effect as a known input in
+    what it achieves; the LQ's command state for that input is what was
+    commanded, i.e. the stuck position, and its servo-model state is set
+    there at rest, so the design's state matches the surface and nothing
+    winds up. A flap outside the allocator (four-input allocation) is
+    commanded at its stuck position instead of its trim.
+
 Anti-windup
     Per channel: the altitude integrator holds while the allocator leaves
     longitudinal demand (X, Z or M) unmet, the cross-track integrator while
@@ -175,6 +187,61 @@ class LqAllocController(ControllerBase):
         # command-rate design: K gives the command rate from [x; last command]
         self.has_cmd = "cmd_rudder" in schedule.states
         self._cmd_e = np.zeros(n_lq)
+        # stuck surfaces (actuator order, the four surfaces)
+        self.stuck = np.zeros(4, dtype=np.bool_)
+        self.stuck_position = np.zeros(4)
+        self._a_of_act = np.full(5, -1, dtype=np.int64)  # allocator input of each actuator
+        for i, a in enumerate(self._act_a):
+            self._a_of_act[a] = i
+        self._servo_of_act = np.full(5, -1, dtype=np.int64)
+        for j, a in enumerate(self._servo_act):
+            self._servo_of_act[a] = j
+        self._lq_of_act = np.full(5, -1, dtype=np.int64)
+        for j, a in enumerate(self._act_lq):
+            self._lq_of_act[a] = j
+        self._flap_stuck = False  # the flap stuck and not allocated: command it there
+        self._n_stuck = 0
+
+    supports_stuck = True
+
+    def set_stuck(self, i: int, position: float | None) -> None:
+        """Surface ``i`` (actuator index 0..3) stuck at ``position`` rad, or freed (None).
+
+        Between ticks. The allocator pins it (box ``lo = hi``) and re-allocates
+        around it; the LQ's command and servo-model states for it are set at
+        the position, at rest.
+        """
+        if not 0 <= int(i) < 4:
+            raise ValueError(f"surface index {i} outside 0..3 (rudder, elevon_left, "
+                             f"elevon_right, flap)")
+        i = int(i)
+        a = self._a_of_act[i]
+        if position is None:
+            self.stuck[i] = False
+            self._n_stuck = int(np.count_nonzero(self.stuck))
+            if a >= 0:
+                self.allocator.pin(a, None)
+            if i == self._flap:
+                self._flap_stuck = False
+            return
+        p = float(position)
+        self.stuck[i] = True
+        self._n_stuck = int(np.count_nonzero(self.stuck))
+        self.stuck_position[i] = p
+        if a >= 0:
+            self.allocator.pin(a, p)
+            self._u_alloc[a] = p
+        elif i == self._flap:
+            self._flap_stuck = True
+        self.u_cmd[i] = p
+        j = self._lq_of_act[i]
+        if j >= 0:
+            self._u_lq[j] = p
+        j = self._servo_of_act[i]
+        if j >= 0:
+            self._v_cmd[j] = p
+            self.act[j, 0] = p
+            self.act[j, 1] = 0.0
 
     @classmethod
     def for_airframe(cls, schedule: GainSchedule, airframe) -> LqAllocController:
@@ -265,7 +332,9 @@ class LqAllocController(ControllerBase):
             al.set_operating_point(self._u0_alloc)
             np.put(self._du_alloc, self._a_lq, self.du)
             a = al.allocate(self._du_alloc, self._u_alloc, dt)
-            self.u_cmd[self._flap] = self.u_trim[self._flap]  # the flap stays at its trim
+            # the flap stays at its trim (or where it is stuck)
+            self.u_cmd[self._flap] = (self.stuck_position[self._flap] if self._flap_stuck
+                                      else self.u_trim[self._flap])
             np.take(a.u, self._a_lq, out=self._u_lq)
         u = a.u
         self._u_alloc[:] = u
@@ -273,6 +342,13 @@ class LqAllocController(ControllerBase):
         np.take(self._u_lq, self._servo_lq, out=self._v_cmd)
         self.unmet[:] = a.unmet
         self._unmet_flags(a.unmet)
+        if self._n_stuck and not a.saturated.any():
+            # with a surface pinned the remaining inputs cannot reproduce every
+            # axis of the LQ's demand (lift, with the flap standing in for an
+            # elevon): that trade is the re-allocation, not a limit, and the
+            # aircraft still reaches its altitude and track through attitude.
+            # The integrators hold only while a free input's bound binds.
+            self.hold_lon = self.hold_lat = self.saturated = False
         return self.u_cmd
 
     def _allocate_flap(self, dt: float):

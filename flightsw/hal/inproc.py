@@ -44,6 +44,11 @@ class InprocHal(Hal):
         self._emit_failsafe()
         self._pull()
 
+    def stick_surface(self, surface: int | str, at_s: float | None = None) -> None:
+        """Failure injection: stick a surface of the simulator at its position at
+        simulated time ``at_s`` (now by default; ``sim.model.Simulator.stick_surface``)."""
+        self.sim.stick_surface(surface, at_s)
+
     def time_s(self) -> float:
         return float(self.sim.t)
 
