@@ -18,9 +18,12 @@ link:
   # for the next poll (counted as deferred), never read in a loop.
   max_datagrams_per_poll: 64
   max_bytes_per_poll: 65536
-  # Decode attempts per poll (valid frames or not): bounds a poll's cost when
-  # a datagram is crafted to be full of frame headers (one CRC each).
-  max_frames_per_poll: 64
+  # Frames checked per poll (CRC, signature; valid or not): bounds a poll's
+  # cost when datagrams are crafted to be full of frame headers.
+  max_frames_per_poll: 128
+  # Messages passed on per poll (decoded and answered: the costly part). No
+  # datagram is read once this is spent; the rest waits for the next poll.
+  max_msgs_per_poll: 16
   # A request the vehicle has not completed after this long is answered FAILED.
   ticket_timeout_s: 1.0
   statustext_per_poll: 8       # events sent per poll at most (the rest wait)

@@ -55,7 +55,7 @@ COUNTER_ROWS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("LNK_BADSIG", ("rx_bad_signature",)),
     ("LNK_REPLAY", ("rx_replayed", "rx_old_timestamp")),
     ("LNK_SPOOF", ("rx_spoofed_sysid",)),
-    ("LNK_LIMIT", ("rx_limited_polls", "rx_frame_budget_cuts")),
+    ("LNK_LIMIT", ("rx_limited_polls", "rx_frame_budget_cuts", "rx_msg_budget_drops")),
     ("LNK_CMD_NO", ("cmd_denied", "cmd_unsupported")),
     ("LNK_SVCERR", ("service_errors",)),
 )
@@ -94,8 +94,10 @@ class LinkConfig:
     airframe: str = "default"
     #: the ``mission:`` section as written (the mission service validates it)
     mission: dict = field(default_factory=dict)
-    #: decode attempts per poll (valid frames or not; transport.UdpTransport)
-    max_frames_per_poll: int = 64
+    #: frames checked per poll (valid or not) and messages passed on per poll
+    #: (transport.UdpTransport's max_frames, max_msgs)
+    max_frames_per_poll: int = 128
+    max_msgs_per_poll: int = 16
     #: MAVLink 2 signing (``signing:``; off without a key)
     signing: SigningConfig = field(default_factory=signing_off)
 
@@ -103,7 +105,8 @@ class LinkConfig:
 _KEYS = ("system_id", "component_id", "bind", "endpoints", "peer_timeout_s",
          "max_datagrams_per_poll", "max_bytes_per_poll", "ticket_timeout_s",
          "statustext_per_poll", "home", "version", "uid", "param_encoding", "streams",
-         "max_stream_rate_hz", "airframe", "mission", "max_frames_per_poll", "signing")
+         "max_stream_rate_hz", "airframe", "mission", "max_frames_per_poll", "max_msgs_per_poll",
+         "signing")
 
 
 def _port(sec: Section, key: str, allow_zero: bool) -> int:
@@ -176,6 +179,7 @@ def parse_link_config(data: dict[str, Any], path: str | Path = "<dict>",
         airframe=sec.str("airframe", "default"),
         mission=sec.section("mission", required=False).data,
         max_frames_per_poll=sec.int("max_frames_per_poll", min=1),
+        max_msgs_per_poll=sec.int("max_msgs_per_poll", min=1),
         signing=_signing(sec, path, signing_key),
     )
 
@@ -280,7 +284,8 @@ class LinkService:
         self.transport = UdpTransport(
             (cfg.bind_host, cfg.bind_port), [(e.host, e.port) for e in cfg.endpoints],
             cfg.system_id, cfg.component_id, cfg.max_datagrams_per_poll,
-            cfg.max_bytes_per_poll, cfg.peer_timeout_s, cfg.max_frames_per_poll, self.signer)
+            cfg.max_bytes_per_poll, cfg.peer_timeout_s, cfg.max_frames_per_poll,
+            cfg.max_msgs_per_poll, self.signer)
         self.mav = self.transport.mav
         try:
             ia = in_air if in_air is not None else load_commander_config().in_air

@@ -23,8 +23,10 @@ from __future__ import annotations
 
 import errno
 import socket
+import struct
 from dataclasses import dataclass
 
+import fastcrc
 from pymavlink.dialects.v20 import common as mavlink2
 
 from flightsw.link import signing
@@ -43,18 +45,27 @@ _RECV_BUF = 65536
 #: not decode, cut-off tails, the rest of a datagram beyond the frame budget).
 #: Every CRC-valid frame is one of rx_msgs (passed on), rx_unsigned,
 #: rx_bad_signature, rx_replayed, rx_old_timestamp (signing), rx_spoofed_sysid,
-#: rx_looped_back.
+#: rx_looped_back, rx_msg_budget_drops (beyond the poll's message budget in a
+#: datagram of many frames), rx_undecodable.
 STAT_KEYS = ("rx_datagrams", "rx_bytes", "rx_msgs", "rx_frames", "rx_frame_bytes",
              "rx_bad_crc", "rx_truncated", "rx_junk_bytes", "rx_unknown_msgid",
              "rx_unknown_bytes", "rx_limited_polls", "rx_frame_budget_cuts", "rx_errors",
              "rx_empty_datagrams", "rx_unsigned", "rx_unsigned_allowed", "rx_bad_signature",
              "rx_replayed", "rx_old_timestamp", "rx_spoofed_sysid", "rx_looped_back",
-             "tx_msgs", "tx_datagrams", "tx_bytes", "tx_errors", "peers_added",
-             "peers_expired")
+             "rx_msg_budget_drops", "rx_undecodable", "tx_msgs", "tx_datagrams", "tx_bytes",
+             "tx_errors", "peers_added", "peers_expired")
 #: the counters of frames refused after their CRC checked (a station's fault
 #: or an attack, not line noise)
 REJECT_KEYS = ("rx_unsigned", "rx_bad_signature", "rx_replayed", "rx_old_timestamp",
                "rx_spoofed_sysid")
+#: marker, length, incompat flags, (compat, seq skipped), sysid, compid, msgid (24 bit)
+_V2_HEADER = struct.Struct("<BBB2xBBHB")
+#: marker, length, (seq skipped), sysid, compid, msgid
+_V1_HEADER = struct.Struct("<BBxBBB")
+#: the frame CRC (CRC-16/MCRF4XX, MAVLink's X.25): pymavlink's own C routine
+_crc16 = fastcrc.crc16.mcrf4xx
+#: each known message id's CRC_EXTRA byte (the dialect's; an unknown id has none)
+_CRC_EXTRA = {mid: bytes((cls.crc_extra,)) for mid, cls in mavlink2.mavlink_map.items()}
 _VERDICT_STAT = {signing.UNSIGNED: "rx_unsigned", signing.BAD_SIGNATURE: "rx_bad_signature",
                  signing.REPLAYED: "rx_replayed", signing.OLD_TIMESTAMP: "rx_old_timestamp"}
 
@@ -85,11 +96,17 @@ class UdpTransport:
     peer_timeout_s : float
         A peer not heard for this long is no longer sent to.
     max_frames : int
-        Frame budget per :meth:`receive`: decode attempts (valid or not). A
-        datagram crafted so that a frame header starts at every few bytes
-        would otherwise cost one CRC per header (about 0.15 s for one 64 KB
-        datagram); past the budget the rest of the datagram is dropped
+        Frame budget per :meth:`receive`: complete frame headers checked (CRC,
+        signature; valid or not). A datagram crafted so that a frame header
+        starts every few bytes would otherwise cost one check per header
+        (pymavlink's decoding of each took 0.15 s for one 64 KB datagram); past
+        the budget the rest of the datagram is dropped
         (``rx_frame_budget_cuts``) and the next datagrams wait.
+    max_msgs : int
+        Message budget per :meth:`receive`: frames that passed every check and
+        are decoded and handed on (the expensive part: decoding, then the
+        service's answers). No datagram is read once it is spent; more frames
+        in the datagram that spent it are dropped (``rx_msg_budget_drops``).
     signer : Signer, optional
         MAVLink 2 signing (:mod:`.signing`): every frame sent is signed and
         every frame received checked; frames refused are counted and dropped.
@@ -97,13 +114,14 @@ class UdpTransport:
 
     def __init__(self, bind: Address, endpoints: list[Address], sysid: int, compid: int = 1,
                  max_datagrams: int = 64, max_bytes: int = 65536,
-                 peer_timeout_s: float = 10.0, max_frames: int = 64,
+                 peer_timeout_s: float = 10.0, max_frames: int = 128, max_msgs: int = 16,
                  signer: signing.Signer | None = None):
         self.sysid = int(sysid)
         self.compid = int(compid)
         self.max_datagrams = int(max_datagrams)
         self.max_bytes = int(max_bytes)
         self.max_frames = int(max_frames)
+        self.max_msgs = int(max_msgs)
         self.peer_timeout_s = float(peer_timeout_s)
         self.endpoints: list[Address] = [(str(h), int(p)) for h, p in endpoints]
         self.peers: dict[Address, Peer] = {}
@@ -117,6 +135,7 @@ class UdpTransport:
         # state; signatures are checked by the signer, not by pymavlink)
         self._dec = mavlink2.MAVLink(None)
         self._budget = self.max_frames
+        self._msg_budget = self.max_msgs
         self._buf = bytearray(_RECV_BUF)
         self._view = memoryview(self._buf)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -149,8 +168,9 @@ class UdpTransport:
         nbytes = 0
         limited = True
         self._budget = self.max_frames
+        self._msg_budget = self.max_msgs
         for _ in range(self.max_datagrams):
-            if nbytes >= self.max_bytes or self._budget <= 0:
+            if nbytes >= self.max_bytes or self._budget <= 0 or self._msg_budget <= 0:
                 break
             try:
                 n, addr = self.sock.recvfrom_into(self._buf)
@@ -184,6 +204,7 @@ class UdpTransport:
         with a fresh frame budget; ``addr`` as if it came from there)."""
         out: list = []
         self._budget = self.max_frames
+        self._msg_budget = self.max_msgs
         st = self.stats
         st["rx_datagrams"] += 1
         st["rx_bytes"] += len(data)
@@ -194,11 +215,14 @@ class UdpTransport:
 
     def _parse(self, data: bytes, addr: Address, out: list) -> mavlink2.MAVLink_message | None:
         """Frame one datagram; append the messages passed on to ``out``; return the
-        last one that is authentic (a peer's proof of life), or None."""
+        last one that is authentic (a peer's proof of life), or None.
+
+        The checks that refuse a frame run before pymavlink decodes it, cheapest
+        first (header, known id, CRC with the id's CRC_EXTRA, signature, system
+        id): a refused frame costs a few microseconds, a decoded one tens."""
         st = self.stats
         i, n = 0, len(data)
         last = None
-        dec = self._dec
         nxt = _Markers(data)
         while i < n:
             j = nxt.find(i)
@@ -212,15 +236,20 @@ class UdpTransport:
                     st["rx_truncated"] += 1
                     st["rx_junk_bytes"] += n - i
                     break
-                signed = bool(data[i + 2] & _SIGNED)
-                flen = data[i + 1] + 12 + (13 if signed else 0)
+                _, mlen, iflags, sysid, compid, lo, hi = _V2_HEADER.unpack_from(data, i)
+                signed = bool(iflags & _SIGNED)
+                hlen = 10
+                msgid = lo | hi << 16
+                flen = mlen + 12 + (13 if signed else 0)
             else:
                 if n - i < 6:
                     st["rx_truncated"] += 1
                     st["rx_junk_bytes"] += n - i
                     break
+                _, mlen, sysid, compid, msgid = _V1_HEADER.unpack_from(data, i)
                 signed = False
-                flen = data[i + 1] + 8
+                hlen = 6
+                flen = mlen + 8
             if i + flen > n:
                 st["rx_truncated"] += 1
                 st["rx_junk_bytes"] += 1
@@ -231,20 +260,8 @@ class UdpTransport:
                 st["rx_junk_bytes"] += n - i
                 break
             self._budget -= 1
-            frame = data[i:i + flen]
-            try:
-                msg = dec.decode(bytearray(frame))
-            except mavlink2.MAVError as exc:
-                st["rx_bad_crc" if "CRC" in str(exc) else "rx_truncated"] += 1
-                st["rx_junk_bytes"] += 1
-                i += 1
-                continue
-            except Exception:  # a header pymavlink cannot unpack
-                st["rx_truncated"] += 1
-                st["rx_junk_bytes"] += 1
-                i += 1
-                continue
-            if isinstance(msg, mavlink2.MAVLink_unknown):
+            extra = _CRC_EXTRA.get(msgid)
+            if extra is None:
                 # no CRC_EXTRA for an unknown id: the frame cannot be verified. Skip
                 # it whole only when a frame (or the datagram's end) follows it.
                 st["rx_unknown_msgid"] += 1
@@ -256,32 +273,52 @@ class UdpTransport:
                     st["rx_junk_bytes"] += 1
                     i += 1
                 continue
+            c = i + hlen + mlen
+            if _crc16(extra, _crc16(data[i + 1:c], 0xFFFF)) != data[c] | data[c + 1] << 8:
+                st["rx_bad_crc"] += 1
+                st["rx_junk_bytes"] += 1
+                i += 1
+                continue
+            frame = data[i:i + flen]
             i += flen
             st["rx_frames"] += 1
             st["rx_frame_bytes"] += flen
-            if self._accept(msg, frame, signed, addr):
-                st["rx_msgs"] += 1
-                out.append((msg, addr))
-                if self.signer is None or msg._signed:
-                    last = msg
+            ok_sig = self._accept(frame, msgid, signed, sysid, compid, addr)
+            if ok_sig is None:
+                continue
+            if self._msg_budget <= 0:
+                st["rx_msg_budget_drops"] += 1
+                continue
+            self._msg_budget -= 1
+            try:
+                msg = self._dec.decode(bytearray(frame))
+            except Exception:  # a payload pymavlink cannot unpack (CRC was right)
+                st["rx_undecodable"] += 1
+                continue
+            msg._signed = ok_sig
+            if ok_sig:
+                msg._link_id = frame[-signing.SIG_BLOCK]
+            st["rx_msgs"] += 1
+            out.append((msg, addr))
+            if self.signer is None or ok_sig:
+                last = msg
         return last
 
-    def _accept(self, msg: mavlink2.MAVLink_message, frame: bytes, signed: bool,
-                addr: Address) -> bool:
-        """Signing and system-id checks of one CRC-valid frame (refusals counted)."""
+    def _accept(self, frame: bytes, msgid: int, signed: bool, sysid: int, compid: int,
+                addr: Address) -> bool | None:
+        """Signing and system-id checks of one CRC-valid frame: None refused (counted),
+        else whether it is correctly signed."""
         st = self.stats
-        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
-        msg._signed = False
+        ok = False
         if self.signer is not None:
-            verdict = self.signer.check(frame, msg.get_msgId(), signed, sysid, compid)
+            verdict = self.signer.check(frame, msgid, signed, sysid, compid)
             if verdict == signing.OK:
-                msg._signed = True
-                msg._link_id = frame[-signing.SIG_BLOCK]
+                ok = True
             elif verdict == signing.UNSIGNED_ALLOWED:
                 st["rx_unsigned_allowed"] += 1
             else:
                 st[_VERDICT_STAT[verdict]] += 1
-                return False
+                return None
         if sysid == self.sysid:
             # nothing else of our system is on the ground link: our own frames
             # come back only from our own port (an endpoint that is us)
@@ -289,8 +326,8 @@ class UdpTransport:
                 st["rx_looped_back"] += 1
             else:
                 st["rx_spoofed_sysid"] += 1
-            return False
-        return True
+            return None
+        return ok
 
     def _heard(self, addr: Address, t: float, sysid: int, compid: int) -> None:
         p = self.peers.get(addr)
