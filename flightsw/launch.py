@@ -596,12 +596,17 @@ class FlightWatch:
 
     Every ``every_s`` of wall time prints ``flying: t = ... s of ... s``; every
     half second checks ``proc`` (the simulator): if it has exited, says so and
-    calls ``stop`` so the flight ends instead of ticking on a lost link.
+    calls ``stop`` so the flight ends instead of ticking on a lost link. With
+    ``nav_lost`` (True once the vehicle took its nav-lost failsafe action) the
+    stop waits for that action, at most ``nav_lost_wait_s`` of wall time, so
+    the flight log and the summary show what the vehicle did when its world
+    went silent (the nav gate's action, not just the launcher's stop).
     """
 
     def __init__(self, progress: Progress, sim_time: Callable[[], float], total_s: float | None,
                  stop: Callable[[], None], every_s: float = 10.0, proc: Any = None,
-                 mode: Callable[[], str | None] | None = None):
+                 mode: Callable[[], str | None] | None = None,
+                 nav_lost: Callable[[], bool] | None = None, nav_lost_wait_s: float = 5.0):
         self.progress = progress
         self.sim_time = sim_time
         self.total_s = total_s
@@ -609,6 +614,8 @@ class FlightWatch:
         self.every_s = every_s
         self.proc = proc
         self.mode = mode
+        self.nav_lost = nav_lost
+        self.nav_lost_wait_s = nav_lost_wait_s
         self.sim_exit: int | None = None
         self._stop = threading.Event()
         self._th = threading.Thread(target=self._loop, name="flight-watch", daemon=True)
@@ -624,14 +631,25 @@ class FlightWatch:
 
     def _loop(self) -> None:
         next_line = self._t0 + self.every_s if self.every_s > 0 else math.inf
-        while not self._stop.wait(0.5):
+        stop_at = math.inf
+        while not self._stop.wait(0.05 if stop_at < math.inf else 0.5):
             if self.proc is not None and self.sim_exit is None:
                 rc = self.proc.poll()
                 if rc is not None:
                     self.sim_exit = rc
-                    self.progress.say(f"the simulator exited (code {rc}) during the flight; "
-                                      "stopping")
-                    self.stop_flight()
+                    if self.nav_lost is None:
+                        stop_at = 0.0
+                        self.progress.say(f"the simulator exited (code {rc}) during the "
+                                          "flight; stopping")
+                    else:
+                        stop_at = time.monotonic() + self.nav_lost_wait_s
+                        self.progress.say(f"the simulator exited (code {rc}) during the "
+                                          "flight; stopping once the vehicle has taken its "
+                                          "nav-lost action")
+            if stop_at < math.inf and (self.nav_lost is None or self.nav_lost()
+                                       or time.monotonic() >= stop_at):
+                stop_at = math.inf
+                self.stop_flight()
             now = time.monotonic()
             if now >= next_line:
                 next_line += self.every_s

@@ -18,6 +18,7 @@ import sys
 import time
 from typing import Any
 
+from flightsw.failsafe import NAV_LOST
 from flightsw.launch import (
     TURBULENCE_LEVELS,
     FlightPlan,
@@ -213,6 +214,11 @@ def build_parser(prog: str | None = None) -> Parser:
                     help="fault injection: the simulator's nav output freezes at simulated "
                          "time S (a frozen INS); the nav gate's designed response follows "
                          "(docs/navgate.md)")
+    ap.add_argument("--stuck", type=_stuck_arg, default=None, metavar="SURFACE[@T]",
+                    help="fault injection: the simulator sticks SURFACE (rudder, elevon_left, "
+                         "elevon_right, flap) at its position at T s (default: the start of "
+                         "the mission's first turn or descent leg); the summary's 'stuck' "
+                         "has the detection and the leg's metrics")
     ap.add_argument("--out", default="out/sitl", metavar="DIR",
                     help="folder for summary, log, statistics and plots (default: out/sitl)")
     ap.add_argument("--no-plots", action="store_true", help="do not draw the plots")
@@ -242,12 +248,24 @@ def build_parser(prog: str | None = None) -> Parser:
     return ap
 
 
+def _stuck_arg(text: str) -> tuple[str, float | None]:
+    from flightsw.cli import _stuck_arg as parse
+
+    return parse(text)
+
+
 class Plan(FlightPlan):
     """Everything checked before anything starts (:class:`FlightPlan`; the HAL is SITL's)."""
 
     def __init__(self, a: Any):
         super().__init__(a)
         self.duration = a.duration if a.duration is not None else self.mission.duration_s + 5.0
+        self.stuck = None  # (surface, simulated time s) for the simulator's --stuck
+        if a.stuck is not None:
+            from flightsw.scenario import default_stuck_time
+
+            name, t = a.stuck
+            self.stuck = (name, default_stuck_time(self.mission) if t is None else t)
 
     def check_arguments(self, a: Any) -> None:
         from flightsw.link.runner import check_link_arguments
@@ -266,10 +284,12 @@ class Plan(FlightPlan):
         return load_sitl_config()
 
 
-def _spawn_server(a: Any) -> subprocess.Popen:
+def _spawn_server(a: Any, stuck: tuple[str, float] | None = None) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "sim", "serve", "--port", "0",
            "--realtime" if a.realtime else "--lockstep", "--speed", repr(a.speed),
            "--turbulence", a.turbulence, "--seed", str(a.seed), "--idle-exit", "30"]
+    if stuck is not None:
+        cmd += ["--stuck", f"{stuck[0]}@{stuck[1]!r}"]
     if a.freeze_nav_at is not None:
         cmd += ["--freeze-nav-at", repr(a.freeze_nav_at)]
     try:
@@ -366,7 +386,7 @@ def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
                 progress.say(f"ground link on udp {link.address_text}; sending to "
                              f"{link.endpoints_text}")
             with progress.step("starting the simulator", "simulator listening"):
-                proc = _spawn_server(a)
+                proc = _spawn_server(a, plan.stuck)
                 port = _wait_listening(proc, SERVER_START_TIMEOUT_S)
             progress.say(f"simulator pid {proc.pid} on 127.0.0.1:{port}")
             hal.addr = (hal.addr[0], port)
@@ -385,7 +405,8 @@ def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
                              f"({'real time' if a.realtime else 'lockstep'}); Ctrl-C stops")
                 flight_wall0 = time.monotonic()
                 watch = FlightWatch(progress, hal.time_s, plan.duration, exe.stop,
-                                    a.progress, proc, lambda: app.mode_name)
+                                    a.progress, proc, lambda: app.mode_name,
+                                    nav_lost=lambda: bool(app.failsafe.active & NAV_LOST))
                 with watch:
                     stats = exe.run(duration_s=plan.duration, stats_json=plan.stats_path)
                 sig.detach()
@@ -447,6 +468,8 @@ def _summary(a: Any, plan: Plan, app: Any, hal: Any, stats: dict, closed: Any,
         "rt_priority": a.rt_priority if not rt_error else 0,
         "cpu_dma_latency_us": a.cpu_dma_latency if qos_fd is not None else None,
     })
+    if plan.stuck is not None:
+        summary["stuck"] = _stuck_summary(plan, app, log)
     if a.no_plots:
         summary["plots"] = "not drawn (--no-plots)"
     elif log is None or log["t"].size < 2:
@@ -461,3 +484,28 @@ def _summary(a: Any, plan: Plan, app: Any, hal: Any, stats: dict, closed: Any,
         except ImportError:
             summary["plots"] = "matplotlib not installed (pip install '.[plot]')"
     return finish_summary(summary, app), log_error
+
+
+def _stuck_summary(plan: Plan, app: Any, log: dict | None) -> dict[str, Any]:
+    """``--stuck``: where the surface stuck, when the flight software found it, and
+    the stuck leg's metrics (:func:`flightsw.scenario.leg_metrics`) from the log."""
+    import math
+
+    from flightsw.control.stuck import surface_index
+    from flightsw.scenario import leg_at, leg_metrics
+
+    name, t0 = plan.stuck
+    i = surface_index(name)
+    chain = app.chain
+    leg, _, t1 = leg_at(plan.mission, t0)
+    found = bool(chain.stuck_mask & (1 << i))
+    out: dict[str, Any] = {
+        "surface": name, "at_s": t0, "leg": leg, "leg_kind": plan.mission.legs[leg].kind,
+        "leg_end_s": t1, "detected": found,
+        "detected_at_s": float(chain.stuck_t) if found else None,
+        "position_deg": math.degrees(chain.stuck_positions[i]) if found else None,
+        "reason": chain.stuck_reason}
+    if log is not None and log["t"].size:
+        out["leg_completed"] = bool(log["t"][-1] >= t1 - app.dt)
+        out["leg_metrics"] = leg_metrics(app.af, log, t0, t1, app.dt)
+    return out

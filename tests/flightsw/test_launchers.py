@@ -21,6 +21,7 @@ import pytest
 
 from flightsw import app as run_app
 from flightsw import cli, launch, sitl
+from flightsw.flightlog.reader import read_log
 
 REPO = Path(__file__).resolve().parents[2]
 PY = sys.executable
@@ -702,6 +703,15 @@ def test_simulator_dying_mid_flight_ends_the_flight(tmp_path):
     assert "Traceback" not in err
     s = _strict((out / "summary.json").read_text())
     assert s["stopped_by"] == "simulator exited" and s["simulator_exit_code"] == -9
+    # the vehicle saw its nav go silent and took the nav gate's action first
+    # (terminate in config/vehicle.yaml), reported with its cause
+    fs = s["vehicle"]["failsafe"]
+    assert fs["in_force"] == ["nav_lost"] and fs["action"] == "terminate"
+    assert "simulator link lost" in fs["events"][0]
+    assert s["final_mode"] == "terminate" and s["failsafe_during_flight"] is True
+    r = read_log(out).records
+    term = np.nonzero(r["mode"] == 3)[0]
+    assert term.size and np.all(r["failsafe_flags"][term[0]:] & 2)
 
 
 @SLOW
