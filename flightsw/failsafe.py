@@ -142,13 +142,14 @@ class FailsafeEvent(NamedTuple):
                 f"action {ACTION_NAMES[self.level]}")
 
 
-def link_lost(t: float, last_heartbeat_t: float, timeout_s: float) -> bool:
+def link_lost(heartbeat_age_s: float, timeout_s: float) -> bool:
     """The ground link's raw condition: a heartbeat was seen once, none for ``timeout_s``.
 
-    ``last_heartbeat_t`` is ``-inf`` until the first heartbeat: a vehicle
-    flying without a ground station never loses a link it never had.
+    ``heartbeat_age_s`` is the time since the last ground-station heartbeat,
+    ``inf`` until the first: a vehicle flying without a ground station never
+    loses a link it never had.
     """
-    return math.isfinite(last_heartbeat_t) and t - last_heartbeat_t > timeout_s
+    return math.isfinite(heartbeat_age_s) and heartbeat_age_s > timeout_s
 
 
 class FailsafeMachine:

@@ -380,9 +380,12 @@ def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
             if plan.link_cfg is not None:
                 # before connecting: in real time the nav must be fresh at the arm
                 from flightsw.link.runner import LinkRunner
+                from flightsw.vehicle_port import HeartbeatAge
 
                 link = LinkRunner(app, hal, plan.link_cfg)
-                app.watch_ground_link(link.service)  # the link_lost failsafe's detector
+                # the link_lost failsafe's input; in lockstep on the ground station's
+                # (wall) clock, see HeartbeatAge
+                app.watch_ground_link(HeartbeatAge(link.service, hal, time.monotonic))
                 progress.say(f"ground link on udp {link.address_text}; sending to "
                              f"{link.endpoints_text}")
             with progress.step("starting the simulator", "simulator listening"):

@@ -164,7 +164,7 @@ class FlightApp:
         self._fs_lock = threading.Lock()
         self._fs_level = FailsafeAction.NONE  # the level last handed to the commander
         self._fs_timeout = self.failsafe.cfg.link_timeout_s
-        self._link_watch = None  # the ground link (its last_gcs_heartbeat_t), once watched
+        self._link_watch = None  # heartbeat_age(t) of the ground link, once watched
         self._fs_nav_action = None  # the nav gate's action the nav_lost source was given
         self.prearm_cfg = load_prearm_config()
         self.gate = NavGate()
@@ -329,16 +329,17 @@ class FlightApp:
             self._clock_known = True
 
     # ------------------------------------------------------------ failsafes
-    def watch_ground_link(self, link) -> None:
-        """The ground link whose ``last_gcs_heartbeat_t`` (HAL time, ``-inf``
-        before the first) is the ``link_lost`` detector's input."""
-        self._link_watch = link
+    def watch_ground_link(self, heartbeat_age) -> None:
+        """The ``link_lost`` detector's input: ``heartbeat_age(t) -> s`` since the
+        last ground-station heartbeat (``inf`` before the first); see
+        :class:`flightsw.vehicle_port.HeartbeatAge`."""
+        self._link_watch = heartbeat_age
 
     def failsafe_conditions(self, t: float) -> int:
         """The detectors' raw conditions now (:data:`flightsw.failsafe.SOURCES` bits)."""
         raw = 0
         lw = self._link_watch
-        if lw is not None and link_lost(t, lw.last_gcs_heartbeat_t, self._fs_timeout):
+        if lw is not None and link_lost(lw(t), self._fs_timeout):
             raw |= LINK_LOST
         gate = self.gate
         # armed (terminate too: a nav loss that ended in terminate stays in force)
@@ -372,8 +373,8 @@ class FlightApp:
         """The detector's text for a source being set or cleared (off the tick path)."""
         if name == "link_lost":
             lw = self._link_watch
-            last = lw.last_gcs_heartbeat_t if lw is not None else float("-inf")
-            return f"last ground-station heartbeat {last:.1f} s, timeout {self._fs_timeout:g} s"
+            age = lw(self.hal.time_s()) if lw is not None else float("inf")
+            return f"no ground-station heartbeat for {age:.1f} s (timeout {self._fs_timeout:g} s)"
         if name == "nav_lost":
             hal = self.hal
             why = f"no good nav for {self.gate.dropout_s:.2f} s"
@@ -672,8 +673,12 @@ class FlightApp:
         self.health_word = mon.update(t, collect_inputs(self._exe, self.gate, self.hal,
                                                         self.unmet_count))
         # the chain's tasks do not run while it is down: the task_fault source
-        # is judged here too (a low-rate task restarting is reported, not acted on)
+        # is judged here too (a low-rate task restarting is reported, not acted on),
+        # and the commander applies it here (the outputs stay latched at failsafe)
         self._failsafe_eval(t)
+        exe = self._exe
+        if exe is not None and not exe.chain_ok and self.commander.pending:
+            self._status = self.commander.tick(t)
 
     def bind(self, exe) -> None:
         if abs(exe.period - self.dt) > 1e-12:

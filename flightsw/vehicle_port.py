@@ -77,6 +77,51 @@ def load_ground_command_config(path=None) -> GroundCommandConfig:
     return GroundCommandConfig(root.section("ground_commands"))
 
 
+class HeartbeatAge:
+    """Seconds since the ground link's last ground-station heartbeat (``inf`` before
+    the first): the ``link_lost`` failsafe's input (``FlightApp.watch_ground_link``).
+
+    On the vehicle's clock (HAL time: onboard and in real-time SITL). With
+    ``wall_clock`` (a launcher's ``time.monotonic``) in lockstep, on the
+    ground station's clock instead: a lockstep flight runs many times faster
+    than real time, and a station that beats at 1 Hz of its own time would
+    look silent for seconds of simulated time between beats. The flight
+    software itself never reads a wall clock; a lockstep flight with no
+    station is unchanged (never heard, never lost), and one with a station is
+    paced by the station's clock anyway.
+
+    Parameters
+    ----------
+    link
+        Anything with ``last_gcs_heartbeat_t`` (HAL time of the last heartbeat,
+        ``-inf`` before the first): :class:`flightsw.link.service.LinkService`.
+    hal
+        The HAL (its ``lockstep`` decides the clock, read at every call: a SITL
+        HAL learns it at connect).
+    wall_clock
+        ``() -> s``; None: always the vehicle's clock.
+    """
+
+    def __init__(self, link: Any, hal: Any, wall_clock=None):
+        self.link = link
+        self.hal = hal
+        self.wall_clock = wall_clock
+        self._seen = -math.inf
+        self._wall = 0.0
+
+    def __call__(self, t: float) -> float:
+        last = self.link.last_gcs_heartbeat_t
+        if last == -math.inf:
+            return math.inf
+        if self.wall_clock is None or not self.hal.lockstep:
+            return t - last
+        now = self.wall_clock()
+        if last != self._seen:  # a new heartbeat since the last call
+            self._seen = last
+            self._wall = now
+        return now - self._wall
+
+
 class VehicleLinkPort:
     """:class:`flightsw.link.port.VehiclePort` of a :class:`flightsw.vehicle.FlightApp`.
 

@@ -48,10 +48,38 @@ def machine(**kw) -> FailsafeMachine:
 
 
 def test_link_lost_counts_only_after_a_first_heartbeat_and_after_the_timeout():
-    assert not link_lost(1000.0, -math.inf, 5.0)  # never heard: never lost
-    assert not link_lost(15.0, 10.0, 5.0)  # exactly the timeout: not yet
-    assert link_lost(15.01, 10.0, 5.0)
-    assert not link_lost(15.01, 15.0, 5.0)
+    assert not link_lost(math.inf, 5.0)  # never heard: never lost
+    assert not link_lost(5.0, 5.0)  # exactly the timeout: not yet
+    assert link_lost(5.01, 5.0)
+    assert not link_lost(0.0, 5.0)
+
+
+class _Link:
+    last_gcs_heartbeat_t = -math.inf
+
+
+class _Hal:
+    lockstep = False
+
+
+def test_heartbeat_age_on_the_vehicle_clock_and_in_lockstep_on_the_stations():
+    from flightsw.vehicle_port import HeartbeatAge
+
+    link, hal, wall = _Link(), _Hal(), [100.0]
+    age = HeartbeatAge(link, hal, lambda: wall[0])
+    assert age(3.0) == math.inf  # never heard
+    link.last_gcs_heartbeat_t = 2.0
+    assert age(3.5) == 1.5  # real time: HAL time since the heartbeat
+    hal.lockstep = True  # lockstep: simulated time runs 10x here, the station's 1x
+    assert age(3.5) == 0.0  # the heartbeat is new to this clock: age 0 from now
+    wall[0] = 100.4
+    assert age(7.5) == pytest.approx(0.4)  # 4 s simulated, 0.4 s of the station's time
+    link.last_gcs_heartbeat_t = 7.6
+    wall[0] = 101.0
+    assert age(7.7) == 0.0
+    wall[0] = 106.5
+    assert age(60.0) == pytest.approx(5.5)
+    assert HeartbeatAge(link, hal)(60.0) == pytest.approx(52.4)  # no wall clock: HAL time
 
 
 # --------------------------------------------------------------- transitions

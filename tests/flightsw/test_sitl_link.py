@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
 
+from flightsw.flightlog.reader import read_log
 from src_common.config import load_yaml, resolve_config
 from src_common.mission_items import Home, mission_to_items
 
@@ -31,6 +32,10 @@ pytestmark = pytest.mark.slow
 
 ROOT = Path(__file__).resolve().parents[2]
 GCS_SYSID = 255
+# PX4 custom_mode (main mode 4 AUTO in bits 16-23, sub mode in bits 24-31):
+# AUTO.MISSION (4) and AUTO.LOITER (3), px4_custom_mode.h
+PX4_MISSION = (4 << 16) | (4 << 24)
+PX4_LOITER = (4 << 16) | (3 << 24)
 
 
 class Client:
@@ -45,11 +50,21 @@ class Client:
         self.mav.robust_parsing = True
         self.vehicle: tuple[str, int] | None = None
         self.seen: list = []  # everything received, in order
+        # a ground station beats its HEARTBEAT on its own clock; lockstep flies
+        # several times faster than real time, so beat often enough that the
+        # vehicle never sees a gap near its link_lost timeout by accident
+        self.beating = True
+        self.beat_period_s = 0.05
+        self.last_beat = -1.0
 
     def recv(self, timeout: float = 0.2) -> list:
         out = []
         t_end = time.monotonic() + timeout
         while time.monotonic() < t_end:
+            now = time.monotonic()
+            if self.beating and self.vehicle is not None and now - self.last_beat > \
+                    self.beat_period_s:
+                self.heartbeat()
             try:
                 data, addr = self.sock.recvfrom(65536)
             except TimeoutError:
@@ -89,6 +104,7 @@ class Client:
         return self.wait("COMMAND_ACK", timeout, lambda m: m.command == cmd)
 
     def heartbeat(self) -> None:
+        self.last_beat = time.monotonic()
         self.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID,
                                               0, 0, M.MAV_STATE_ACTIVE, 3))
 
@@ -263,6 +279,26 @@ def test_a_ground_station_session(sitl):
     assert av.capabilities & M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
     assert av.capabilities & M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
 
+    # the ground link cut while flying the mission: the configured action
+    # (hold) once no heartbeat came for the timeout (in lockstep on the
+    # station's clock, flightsw.vehicle_port.HeartbeatAge); heard again, cleared
+    fs = load_yaml(ROOT / "config" / "vehicle.yaml")["failsafe"]["link_lost"]
+    assert fs["action"] == "hold"
+    ack = c.command(M.MAV_CMD_MISSION_START, 0, 0)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    c.wait("HEARTBEAT", cond=lambda m: m.get_srcSystem() == 1 and m.custom_mode == PX4_MISSION)
+    c.beating = False
+    t_cut = c.last_beat
+    lost = c.wait("STATUSTEXT", timeout=fs["timeout_s"] + 10.0,
+                  cond=lambda m: "failsafe link_lost set" in m.text)
+    t_lost = time.monotonic()
+    assert lost.severity == M.MAV_SEVERITY_CRITICAL
+    assert fs["timeout_s"] < t_lost - t_cut < fs["timeout_s"] + 1.5
+    c.wait("HEARTBEAT", cond=lambda m: m.get_srcSystem() == 1 and m.custom_mode == PX4_LOITER)
+    c.beating = True
+    c.wait("STATUSTEXT", timeout=fs["clear_s"] + 10.0,
+           cond=lambda m: "failsafe link_lost cleared" in m.text)
+
     # SIGTERM: a clean stop, the summary written with the link's counters
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=60) == 143
@@ -274,3 +310,10 @@ def test_a_ground_station_session(sitl):
     assert link["ignored_target"] >= 1 and link["cmd_unsupported"] >= 1
     assert summary["executive"]["slips"] == 0
     assert math.isfinite(summary["max_alt_error_m"])
+    # the link loss in the flight log: mission -> hold on the tick it was set
+    r = read_log(out).records
+    flagged = np.nonzero(r["failsafe_flags"] & 1)[0]
+    assert flagged.size and np.all(np.diff(flagged) == 1)  # one episode
+    k = flagged[0]
+    assert r["mode"][k - 1] == 1 and r["mode"][k] == 2 and r["failsafe"][k] == 1
+    assert r["failsafe"][flagged[-1] + 1] == 0

@@ -189,3 +189,77 @@ def test_arming_into_hold_holds_and_into_mission_flies_it(on_arm):
     else:
         assert app.mode == Mode.HOLD  # the mission ended, then hold
         assert abs(alt - 4800.0) < 2.0
+
+
+# ------------------------------------------------------------------ failsafes
+
+
+class _GroundLink:
+    """What the link_lost detector reads of the ground link."""
+
+    last_gcs_heartbeat_t = -float("inf")
+
+
+def test_ground_link_loss_holds_within_its_timeout_and_clears_when_heard_again():
+    from flightsw.failsafe import LINK_LOST, load_failsafe_config
+    from flightsw.vehicle_port import HeartbeatAge
+
+    fcfg = load_failsafe_config()
+    sc = fcfg.sources[0]
+    assert sc.name == "link_lost" and sc.action == 1  # hold, as config/vehicle.yaml says
+    app, exe, hal, sim = _vehicle(mission_s=60.0)
+    port = app.attach_link()
+    link = _GroundLink()
+    app.watch_ground_link(HeartbeatAge(link, hal))
+    assert app.engage().accepted
+    exe.run(duration_s=3.0)  # no ground station yet: never heard, never lost
+    assert app.mode == Mode.MISSION and app.failsafe.active == 0
+    for _ in range(3):  # a station beating at 1 Hz
+        link.last_gcs_heartbeat_t = hal.time_s()
+        exe.run(duration_s=1.0)
+    t_last = link.last_gcs_heartbeat_t
+    exe.run(duration_s=fcfg.link_timeout_s + 2.0)  # the station goes silent
+    assert app.mode == Mode.HOLD and app.failsafe.active == LINK_LOST
+    ev = app.failsafe.events[-1]
+    # set on the first tick the heartbeat is older than the timeout
+    assert t_last + fcfg.link_timeout_s < ev.t <= t_last + fcfg.link_timeout_s + app.dt + 1e-9
+    tr = app.commander.history[-1]
+    assert (tr.from_mode, tr.to_mode, tr.t) == (Mode.MISSION, Mode.HOLD, ev.t)
+    # reported: a STATUSTEXT for the set, critical (severity 2)
+    _, texts = port.events_since(0)
+    assert any(sev == 2 and "failsafe link_lost set" in text for sev, text in texts)
+    assert not app.commander.set_mode(hal.time_s(), Mode.MISSION, mission_ok=True).accepted
+    # heard again: cleared after clear_s of heartbeats, the mode stays hold
+    t_back = hal.time_s()
+    for _ in range(4):
+        link.last_gcs_heartbeat_t = hal.time_s()
+        exe.run(duration_s=1.0)
+    assert app.failsafe.active == 0 and app.commander.state.failsafe == 0
+    assert app.failsafe.events[-1].t == pytest.approx(t_back + sc.clear_s, abs=app.dt + 1e-9)
+    assert app.mode == Mode.HOLD
+    assert app.commander.set_mode(hal.time_s(), Mode.MISSION, mission_ok=True).accepted
+
+
+def test_a_control_chain_fault_is_the_task_fault_failsafe():
+    from flightsw.failsafe import TASK_FAULT
+
+    app, exe, hal, sim = _vehicle(mission_s=30.0)
+    assert app.engage().accepted
+    calls = {"n": 0}
+    real = app.controller
+
+    def broken(t):
+        calls["n"] += 1
+        if calls["n"] == 100:
+            raise FloatingPointError("controller diverged")
+        real(t)
+
+    exe.bind("controller", broken)
+    exe.run(duration_s=3.0)
+    # the executive isolated the controller and latched the outputs; the health
+    # task (the chain's own tasks no longer run) set task_fault and its action
+    assert not exe.chain_ok and hal.in_failsafe
+    assert app.failsafe.active & TASK_FAULT
+    ev = next(e for e in app.failsafe.events if e.source == "task_fault")
+    assert ev.set and "controller" in ev.detail and ev.level == 1
+    assert app.commander.state.failsafe == 1  # hold, config/vehicle.yaml
