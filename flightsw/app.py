@@ -256,4 +256,9 @@ def _summary(plan: Plan, app: Any, stats: dict, closed: Any, stopped_by: str | N
     summary["schedule_file"] = str(plan.schedule_path)
     summary["executive"] = {**executive_fields(stats, lockstep),
                             "hal_time_s": stats.get("sim_time_s", 0.0)}
+    parser = getattr(app.hal, "parser", None)
+    if parser is not None:
+        # the nav input's frames: taken, and dropped (bad CRC, invalid or replayed)
+        summary["nav_frames"] = {k: int(getattr(parser, k)) for k in (
+            "frames", "crc_errors", "invalid", "replayed", "dropped_bytes")}
     return finish_summary(summary, app), log_error

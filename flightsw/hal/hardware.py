@@ -264,6 +264,13 @@ class NavFrameParser:
     ``feed`` accepts any chunking; on a bad CRC, version or length it drops
     one byte and searches for the next sync word. The newest good frame is
     decoded into :attr:`t_ins`, :attr:`x`, :attr:`air`, :attr:`status`.
+
+    A frame with a valid CRC is still dropped, and counted, when its time
+    stamp is not finite (:attr:`invalid`) or not newer than the last frame
+    taken (:attr:`replayed`: a repeated, replayed or out-of-order frame, or an
+    INS whose clock went backwards; the nav gate then sees no fresh data and
+    times out). Non-finite values in the state are left to the nav gate,
+    which refuses them.
     """
 
     def __init__(self) -> None:
@@ -275,6 +282,8 @@ class NavFrameParser:
         self.frames = 0
         self.crc_errors = 0
         self.dropped_bytes = 0
+        self.invalid = 0
+        self.replayed = 0
 
     def feed(self, data: bytes | bytearray | memoryview) -> int:
         """Consume bytes; return the number of good frames completed."""
@@ -303,7 +312,16 @@ class NavFrameParser:
                 del buf[:1]
                 continue
             vals = NAV_PAYLOAD.unpack_from(buf, 4)
-            self.t_ins = vals[0]
+            t = vals[0]
+            if not math.isfinite(t):
+                self.invalid += 1
+                del buf[:NAV_FRAME_SIZE]
+                continue
+            if self.frames and t <= self.t_ins:
+                self.replayed += 1
+                del buf[:NAV_FRAME_SIZE]
+                continue
+            self.t_ins = t
             self.x[:] = vals[1:13]
             self.air[:] = vals[13:19]
             self.status = vals[19]

@@ -114,6 +114,8 @@ class SitlHal(Hal):
         self.resends = 0
         self.stale = 0
         self.bad = 0
+        self.foreign = 0  # datagrams from anyone but the simulator (dropped)
+        self._peer = (socket.gethostbyname(self.addr[0]), int(self.addr[1]))
         self.link_losses = 0
         self.last_bye: ByeReason | None = None
         self._reset_returned = 0
@@ -129,6 +131,9 @@ class SitlHal(Hal):
             No WELCOME within ``connect_timeout_s``.
         """
         msg = wire.encode_reset(self.session, seed) if reset else wire.encode_hello()
+        # Only the simulator's datagrams are read: the address it is sent to,
+        # resolved (recvfrom reports the numeric address)
+        self._peer = (socket.gethostbyname(self.addr[0]), int(self.addr[1]))
         m_end = self.clock() + self.cfg.connect_timeout_s
         reset_before = self.reset_count
         while self.clock() < m_end:
@@ -267,11 +272,15 @@ class SitlHal(Hal):
             if blocking:
                 blocking = False
                 try:
-                    n, _ = self.sock.recvfrom_into(self._rx)
+                    n, addr = self.sock.recvfrom_into(self._rx)
                 except (BlockingIOError, InterruptedError, TimeoutError):
                     return _RESYNC if resynced else _TIMEOUT
                 except OSError:
                     n = -1  # ICMP unreachable: the server is gone; timeouts decide
+                    addr = None
+                if n >= 0 and addr != self._peer:
+                    self.foreign += 1  # not from the simulator: never flown
+                    n = -2
                 got = self._drain(expect_seq=0 if resynced else seq, first=n)
             else:
                 remaining = m_end - self.clock()
@@ -306,10 +315,12 @@ class SitlHal(Hal):
         while True:
             if first is not None:
                 n = first
-                if n < 0:
+                if n == -1:
                     return result
                 first = None
                 stop_at_reply = True
+                if n == -2:  # a foreign datagram was read first: drain the rest
+                    continue
             else:
                 stop_at_reply = False
                 try:
@@ -318,6 +329,9 @@ class SitlHal(Hal):
                     return result
                 except OSError:
                     return result  # ICMP unreachable: the server is gone; timeouts decide
+                if addr != self._peer:
+                    self.foreign += 1  # not from the simulator: never flown
+                    continue
             try:
                 wire.unpack_header(self._rx, n, hdr)
             except WireError:

@@ -8,6 +8,8 @@ import math
 import numpy as np
 import pytest
 import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from flightsw.hal.base import HalError
 from flightsw.hal.config import load_hardware_config
@@ -261,3 +263,37 @@ def test_hardware_config_errors_name_the_key(tmp_path):
     with pytest.raises(ConfigError) as ei:
         load_hardware_config(p)
     assert ei.value.key == "outputs.flap.failsafe_deg"
+
+
+def test_nav_frames_replayed_out_of_order_or_with_a_nonfinite_time_are_dropped_and_counted():
+    p = NavFrameParser()
+    assert p.feed(frame(1.0)) == 1
+    assert p.feed(frame(1.0)) == 0 and p.replayed == 1  # the same frame again
+    assert p.feed(frame(0.5)) == 0 and p.replayed == 2  # older
+    assert p.feed(frame(float("nan"))) == 0 and p.invalid == 1
+    assert p.feed(frame(float("inf"))) == 0 and p.invalid == 2
+    assert p.t_ins == 1.0 and p.frames == 1
+    # a truncated frame does not swallow the good one after it
+    assert p.feed(frame(2.0)[:25] + frame(3.0)) == 1 and p.t_ins == 3.0
+
+
+@settings(max_examples=150, deadline=None)
+@given(junk=st.lists(st.binary(max_size=120), max_size=6),
+       cuts=st.lists(st.integers(0, NAV_FRAME_SIZE - 1), max_size=6))
+def test_nav_frame_parser_never_raises_and_finds_every_intact_frame(junk, cuts):
+    """Any junk, and truncated frames, between intact frames: no exception, and
+    every intact frame is decoded, in order (the sync word re-found after junk)."""
+    p = NavFrameParser()
+    stream = bytearray()
+    times = []
+    for k in range(max(len(junk), len(cuts)) + 1):
+        if k < len(junk):
+            stream += junk[k].replace(b"\xa5", b"\x00")  # junk that holds no sync byte
+        if k < len(cuts):
+            stream += frame(100.0 + 2 * k)[:cuts[k]]  # a truncated frame
+        t = 101.0 + 2 * k
+        stream += frame(t)
+        times.append(t)
+    for i in range(0, len(stream), 37):  # arbitrary chunking
+        p.feed(bytes(stream[i:i + 37]))
+    assert p.frames == len(times) and p.t_ins == times[-1]

@@ -104,6 +104,38 @@ def test_lockstep_matches_in_process_bit_for_bit():
     assert nav_sitl[NAV_T] == pytest.approx(1.0)
 
 
+def test_datagrams_not_from_the_simulator_or_malformed_are_dropped_and_counted():
+    """A forged STATE (right session, the very seq awaited, nonsense nav) from
+    another socket, junk and a truncated STATE: none is flown, each counted;
+    the flight is bit-identical to one without them."""
+    with ServerThread() as st:
+        hal = SitlHal(fast_cfg(), port=st.port)
+        other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            hal.connect()
+            fly(hal, 10)
+            forged = wire.VectorPacket(MsgType.STATE)
+            forged.vec[:] = 1e6
+            forged.stamp(hal.session, hal._seq + 1, 0.11)
+            other.sendto(forged.buf, hal.sock.getsockname())
+            other.sendto(os.urandom(40), hal.sock.getsockname())
+            other.sendto(bytes(forged.buf[:30]), hal.sock.getsockname())
+            hal.write_actuators(U)
+            hal.sleep_until(0.11)
+            assert hal.foreign == 3
+            assert np.all(np.abs(hal.read_nav()[NAV_X]) < 1e5)
+            for k in range(12, 21):
+                hal.write_actuators(U)
+                hal.sleep_until(k * 0.01)
+            nav = hal.read_nav().copy()
+        finally:
+            other.close()
+            hal.close()
+    ref = InprocHal(FakeSimulator(dt=0.01), limits=hal.limits)
+    fly(ref, 20)
+    assert np.array_equal(ref.read_nav(), nav)
+
+
 def test_lost_state_is_resent_without_double_step():
     with ServerThread(drop=(5, 6, 40)) as st:
         hal = SitlHal(fast_cfg(timeout_s=0.1), port=st.port)
