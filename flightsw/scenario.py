@@ -285,8 +285,10 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
             "detection_delay_s": float(t_det - t0),
             "reason": chain.stuck_reason,
             "departed": metrics["departed"],
+            # flown to the end of the leg (or of the flight, if that is earlier)
             "leg_completed": bool(not metrics["departed"]
-                                  and n * scn.dt >= stuck_info["leg_end_s"] - 0.5 * scn.dt),
+                                  and n * scn.dt >= min(stuck_info["leg_end_s"], T)
+                                  - 0.5 * scn.dt),
             "leg_metrics": leg_metrics(af, log, t0, t1, scn.dt),
         })
         metrics["stuck"] = stuck_info
@@ -338,7 +340,8 @@ def leg_metrics(af, log: dict, t0: float, t1: float, dt: float) -> dict:
         "limit_violations": int(np.count_nonzero(viol.any(axis=1))),
         "max_surface_deg": float(np.max(np.abs(surf[:, :3])) / DEG),
         "flap_range_deg": [float(np.min(surf[:, 3]) / DEG), float(np.max(surf[:, 3]) / DEG)],
-        "saturated_fraction": float(np.mean(log["saturated"][sel])),
+        "saturated_fraction": (float(np.mean(log["saturated"][sel])) if "saturated" in log
+                               else None),
     }
 
 

@@ -67,6 +67,10 @@ stuck:
   persist_s: 0.2
   # the servo model's sub-step (wn h at most this), as the simulator's
   model_substep_wn_h: 0.1
+  # flown while a surface is stuck when the allocation above has no flap (the
+  # weight set `ours`): the split flap takes pitch (5.7: the fifth control
+  # makes up for the lost one). "" to fly the configured one.
+  allocation_variant: flap-secondary
 
 # Variants, merged over the settings above (mappings key by key, lists replaced)
 # when a weight set names one (`allocation_variant` in config/control/lq.yaml).

@@ -118,32 +118,17 @@ class LqAllocController(ControllerBase):
 
     def __init__(self, schedule: GainSchedule, allocator: ConstrainedAllocator,
                  mass_kg: float, engine_tau_s: float, thrust_max_fn: Callable[[float], float],
-                 actuator_model: tuple[float, float] | None = None):
+                 actuator_model: tuple[float, float] | None = None,
+                 stuck_allocator: ConstrainedAllocator | None = None):
         super().__init__(schedule)
         lq = schedule.inputs
         if tuple(lq) != B_ACT_INPUTS:
             raise ValueError(f"the schedule's inputs must be {B_ACT_INPUTS} (the columns of "
                              f"B_act); got {lq}")
-        cfg = allocator.config
-        names = cfg.inputs
-        if tuple(cfg.axes) != AXES:
-            raise ValueError(f"the allocator's axes must be {AXES} (the rows of B_act); "
-                             f"got {cfg.axes}")
-        self.flap_alloc = "flap" in names
-        if set(names) != set(lq) | ({"flap"} if self.flap_alloc else set()):
-            raise ValueError(f"the allocator's inputs must be {lq}, or those and 'flap'; "
-                             f"got {names}")
-        if self.flap_alloc and schedule.D_flap.size == 0:
-            raise ValueError("the schedule has no flap load curve (D_flap): rebuild it")
         self.mass = mass_kg
         self.tau_e = engine_tau_s
         self.thrust_max = thrust_max_fn
-        self.allocator = allocator
-        # index maps, by name: LQ input j is allocator input _a_lq[j] and actuator
-        # _act_lq[j]; allocator input i is actuator _act_a[i]
-        self._a_lq = np.array([names.index(n) for n in lq], dtype=np.int64)
         self._act_lq = np.array([ACT[n] for n in lq], dtype=np.int64)
-        self._act_a = np.array([ACT[n] for n in names], dtype=np.int64)
         self._servo_lq = np.array([lq.index(n) for n in SERVO_INPUTS], dtype=np.int64)
         self._servo_act = np.array([ACT[n] for n in SERVO_INPUTS], dtype=np.int64)
         self._i_thr = lq.index("throttle")
@@ -151,21 +136,16 @@ class LqAllocController(ControllerBase):
         self._i_er = lq.index("elevon_right")
         self._thr = ACT["throttle"]
         self._flap = ACT["flap"]
-        self._a_flap = names.index("flap") if self.flap_alloc else -1
         self._m = AXES.index("M")
-        self._lon = np.array([cfg.axes.index(a) for a in ("X", "Z", "M") if a in cfg.axes],
-                             dtype=np.int64)
-        self._lat = np.array([cfg.axes.index(a) for a in ("Y", "L", "N") if a in cfg.axes],
-                             dtype=np.int64)
-        self._axis_w = cfg.axis_weight * (1.0 / cfg.unmet_threshold)
-        n_lq, n_a = len(lq), len(names)
+        n_lq = len(lq)
         self.du = np.zeros(n_lq)  # the LQ's command about trim, its input order
         self._u_lq = np.zeros(n_lq)  # the LQ's inputs as commanded (virtual elevons)
-        self._u_alloc = np.zeros(n_a)  # the allocator's last real command, its order
-        self._B_alloc = np.zeros((6, n_a))  # effectiveness, allocator order
-        self._u0_alloc = np.zeros(n_a)  # operating point (trim), allocator order
-        self._du_alloc = np.zeros(n_a)
-        self._pref = np.zeros(n_a)
+        # the allocator flown, and the one flown while a surface is stuck (with the
+        # flap as secondary pitch effector when the first has no flap; else the same)
+        self._bindings = [self._binding(allocator, schedule)]
+        self._bindings.append(self._bindings[0] if stuck_allocator is None
+                              else self._binding(stuck_allocator, schedule))
+        self._bind(0)
         self._tau = np.zeros(6)
         self._v_cmd = np.zeros(len(SERVO_INPUTS))  # servo model's input (virtual surfaces)
         self.thr_est = 0.0  # engine-lag estimate: the throttle the engine has reached
@@ -190,9 +170,6 @@ class LqAllocController(ControllerBase):
         # stuck surfaces (actuator order, the four surfaces)
         self.stuck = np.zeros(4, dtype=np.bool_)
         self.stuck_position = np.zeros(4)
-        self._a_of_act = np.full(5, -1, dtype=np.int64)  # allocator input of each actuator
-        for i, a in enumerate(self._act_a):
-            self._a_of_act[a] = i
         self._servo_of_act = np.full(5, -1, dtype=np.int64)
         for j, a in enumerate(self._servo_act):
             self._servo_of_act[a] = j
@@ -202,6 +179,49 @@ class LqAllocController(ControllerBase):
         self._flap_stuck = False  # the flap stuck and not allocated: command it there
         self._n_stuck = 0
 
+    @staticmethod
+    def _binding(allocator: ConstrainedAllocator, schedule: GainSchedule) -> dict:
+        """The allocator and its index maps and buffers (checked)."""
+        lq = schedule.inputs
+        cfg = allocator.config
+        names = cfg.inputs
+        if tuple(cfg.axes) != AXES:
+            raise ValueError(f"the allocator's axes must be {AXES} (the rows of B_act); "
+                             f"got {cfg.axes}")
+        flap = "flap" in names
+        if set(names) != set(lq) | ({"flap"} if flap else set()):
+            raise ValueError(f"the allocator's inputs must be {lq}, or those and 'flap'; "
+                             f"got {names}")
+        if flap and schedule.D_flap.size == 0:
+            raise ValueError("the schedule has no flap load curve (D_flap): rebuild it")
+        n_a = len(names)
+        act_a = np.array([ACT[n] for n in names], dtype=np.int64)
+        a_of_act = np.full(5, -1, dtype=np.int64)  # allocator input of each actuator
+        for i, a in enumerate(act_a):
+            a_of_act[a] = i
+        return {
+            "allocator": allocator, "flap_alloc": flap,
+            # index maps, by name: LQ input j is allocator input _a_lq[j] and actuator
+            # _act_lq[j]; allocator input i is actuator _act_a[i]
+            "_a_lq": np.array([names.index(n) for n in lq], dtype=np.int64),
+            "_act_a": act_a, "_a_of_act": a_of_act,
+            "_a_flap": names.index("flap") if flap else -1,
+            "_lon": np.array([cfg.axes.index(a) for a in ("X", "Z", "M")], dtype=np.int64),
+            "_lat": np.array([cfg.axes.index(a) for a in ("Y", "L", "N")], dtype=np.int64),
+            "_axis_w": cfg.axis_weight * (1.0 / cfg.unmet_threshold),
+            "_u_alloc": np.zeros(n_a),  # the allocator's last real command, its order
+            "_B_alloc": np.zeros((6, n_a)),  # effectiveness, allocator order
+            "_u0_alloc": np.zeros(n_a),  # operating point (trim), allocator order
+            "_du_alloc": np.zeros(n_a),
+            "_pref": np.zeros(n_a),
+        }
+
+    def _bind(self, k: int) -> None:
+        """Fly binding ``k`` (0: the configured allocator, 1: the stuck-surface one)."""
+        for key, v in self._bindings[k].items():
+            setattr(self, key, v)
+        self._binding_k = k
+
     supports_stuck = True
 
     def set_stuck(self, i: int, position: float | None) -> None:
@@ -209,30 +229,43 @@ class LqAllocController(ControllerBase):
 
         Between ticks. The allocator pins it (box ``lo = hi``) and re-allocates
         around it; the LQ's command and servo-model states for it are set at
-        the position, at rest.
+        the position, at rest. With a four-input allocation the stuck-surface
+        allocator (the flap as secondary pitch effector, ``stuck.allocation_variant``)
+        is flown while any surface is stuck.
         """
         if not 0 <= int(i) < 4:
             raise ValueError(f"surface index {i} outside 0..3 (rudder, elevon_left, "
                              f"elevon_right, flap)")
         i = int(i)
-        a = self._a_of_act[i]
         if position is None:
             self.stuck[i] = False
-            self._n_stuck = int(np.count_nonzero(self.stuck))
+        else:
+            if not math.isfinite(position):
+                raise ValueError(f"stuck position must be finite, got {position!r}")
+            self.stuck[i] = True
+            self.stuck_position[i] = float(position)
+        self._n_stuck = int(np.count_nonzero(self.stuck))
+        k = 1 if self._n_stuck else 0
+        if k != self._binding_k:
+            old = self.allocator
+            for j in range(4):
+                a = self._a_of_act[j]
+                if a >= 0:
+                    old.pin(a, None)
+            self._bind(k)
+            np.take(self.u_cmd, self._act_a, out=self._u_alloc)
+        # pins of the allocator flown
+        al = self.allocator
+        for j in range(4):
+            a = self._a_of_act[j]
             if a >= 0:
-                self.allocator.pin(a, None)
-            if i == self._flap:
-                self._flap_stuck = False
+                al.pin(a, self.stuck_position[j] if self.stuck[j] else None)
+                if self.stuck[j]:
+                    self._u_alloc[a] = self.stuck_position[j]
+        self._flap_stuck = bool(self.stuck[self._flap]) and self._a_of_act[self._flap] < 0
+        if position is None:
             return
         p = float(position)
-        self.stuck[i] = True
-        self._n_stuck = int(np.count_nonzero(self.stuck))
-        self.stuck_position[i] = p
-        if a >= 0:
-            self.allocator.pin(a, p)
-            self._u_alloc[a] = p
-        elif i == self._flap:
-            self._flap_stuck = True
         self.u_cmd[i] = p
         j = self._lq_of_act[i]
         if j >= 0:
@@ -247,15 +280,30 @@ class LqAllocController(ControllerBase):
     def for_airframe(cls, schedule: GainSchedule, airframe) -> LqAllocController:
         """With the schedule's allocation (:func:`allocation_config_for`) and the airframe's
         mass, engine and servos."""
+        from flightsw.control.stuck import load_stuck_config
         from src_common.atmosphere import isa
         from src_common.engine import engine_params, max_thrust
 
         acfg = allocation_config_for(schedule)
-        # set every tick from the schedule; the flap's from its load curve
-        b0 = np.zeros((6, acfg.n_inputs))
-        for j, name in enumerate(B_ACT_INPUTS):
-            b0[:, acfg.inputs.index(name)] = schedule.B_act[0, 0][:, j]
-        alloc = ConstrainedAllocator(b0, acfg, demand_space="actuator")
+
+        def make(cfg: AllocationConfig) -> ConstrainedAllocator:
+            # set every tick from the schedule; the flap's from its load curve
+            b0 = np.zeros((6, cfg.n_inputs))
+            for j, name in enumerate(B_ACT_INPUTS):
+                b0[:, cfg.inputs.index(name)] = schedule.B_act[0, 0][:, j]
+            return ConstrainedAllocator(b0, cfg, demand_space="actuator")
+
+        alloc = make(acfg)
+        # flown while a surface is stuck: with the flap, if the configured one has none
+        stuck_alloc = None
+        variant = load_stuck_config().allocation_variant
+        if "flap" not in acfg.inputs and variant:
+            scfg = load_allocation_config(variant=variant)
+            if "flap" not in scfg.inputs:
+                raise ConfigError(scfg.source, f"variants.{variant}.inputs", "the allocation "
+                                  "flown while a surface is stuck (stuck.allocation_variant) "
+                                  "must have the flap")
+            stuck_alloc = make(scfg)
         eng = airframe.engine
         ep = engine_params(eng)
 
@@ -266,7 +314,8 @@ class LqAllocController(ControllerBase):
         act = airframe.actuators
         servo = ((act.natural_frequency_rad_s, act.damping) if "d_rud" in schedule.states
                  else None)
-        return cls(schedule, alloc, airframe.mass_kg, eng.time_constant_s, tmax, servo)
+        return cls(schedule, alloc, airframe.mass_kg, eng.time_constant_s, tmax, servo,
+                   stuck_allocator=stuck_alloc)
 
     def reset(self, u_now: np.ndarray) -> None:
         super().reset(u_now)

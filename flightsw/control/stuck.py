@@ -123,6 +123,9 @@ class StuckConfig:
         ...for this long: stuck.
     substep_wn_h : float
         The servo model's sub-step: ``wn h`` at most this (as the simulator).
+    allocation_variant : str
+        The allocation flown while a surface is stuck when the configured one
+        has no flap (a variant of ``allocation.yaml`` with the flap; "" for none).
     source : str
         The file.
     """
@@ -132,6 +135,7 @@ class StuckConfig:
     still_rad: float
     persist_s: float
     substep_wn_h: float
+    allocation_variant: str = ""
     source: str = "<memory>"
 
 
@@ -145,7 +149,8 @@ def load_stuck_config(name_or_path: str | Path = "allocation") -> StuckConfig:
     """
     path = resolve_config(name_or_path, "control")
     sec = Section(load_yaml(path), path).section("stuck")
-    allowed = {"detect", "residual_deg", "still_deg", "persist_s", "model_substep_wn_h"}
+    allowed = {"detect", "residual_deg", "still_deg", "persist_s", "model_substep_wn_h",
+               "allocation_variant"}
     for k in sec.data:
         if k not in allowed:
             raise ConfigError(path, f"stuck.{k}", f"unknown key; expected {sorted(allowed)}")
@@ -157,6 +162,7 @@ def load_stuck_config(name_or_path: str | Path = "allocation") -> StuckConfig:
     return StuckConfig(detect=sec.bool("detect", True), residual_rad=residual, still_rad=still,
                        persist_s=sec.float("persist_s", positive=True),
                        substep_wn_h=sec.float("model_substep_wn_h", positive=True),
+                       allocation_variant=sec.str("allocation_variant", ""),
                        source=str(path))
 
 
