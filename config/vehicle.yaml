@@ -87,6 +87,14 @@ envelope:
   alpha_min_deg: -2.0
   alpha_max_deg: 20.0
   bank_max_deg: 60.0
+  # Envelope protection of a hold (a failsafe or a mode change can enter it
+  # anywhere): entered outside these margins from the limits, the hold climbs
+  # or descends (ground_commands.climb_rate_m_s) and speeds up or slows down to
+  # the nearest point inside them. 200 m is about 15 s at the climb rate;
+  # 0.02 Mach is 6 m/s at 5000 m.
+  hold_margin:
+    altitude_m: 200.0
+    mach: 0.02
 
 # ----------------------------------------------------------------------- navgate
 # flightsw/navgate.py, docs/navgate.md: every control tick, is the nav input fit

@@ -147,6 +147,23 @@ def _leg_label(i: int, kind: str) -> str:
     return f"legs[{i}] ({kind})"
 
 
+def hold_inside_envelope(altitude_m: float, airspeed_m_s: float,
+                         envelope: Envelope) -> tuple[float, float]:
+    """The nearest level flight to (``altitude_m``, ``airspeed_m_s``) inside the
+    envelope's hold margins: altitude within ``[min + margin, max - margin]``,
+    then airspeed within the Mach limits (less their margin) at that altitude
+    (ISA speed of sound). Inside already: the same values, unchanged.
+    """
+    env = envelope
+    h, v = float(altitude_m), float(airspeed_m_s)
+    dh = env.hold_altitude_margin_m
+    h = min(max(h, env.altitude_min_m + dh), env.altitude_max_m - dh)
+    _, a = isa_density_sound(h)
+    dm = env.hold_mach_margin
+    v = min(max(v, (env.mach_min + dm) * a), (env.mach_max - dm) * a)
+    return h, v
+
+
 def check_mission(mission: Any, airframe: Any, envelope: Envelope,
                   lift: LiftTable | None = None) -> list[Violation]:
     """Every leg of ``mission`` against ``envelope``; an empty list means it is inside.

@@ -147,6 +147,10 @@ class Envelope:
     alpha_max_rad: float
     bank_max_rad: float
     source: str = ""
+    #: a hold is never entered closer than these to the altitude and Mach limits
+    #: (:func:`flightsw.mission_check.hold_inside_envelope`)
+    hold_altitude_margin_m: float = 0.0
+    hold_mach_margin: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -171,13 +175,18 @@ def parse_envelope(data: dict[str, Any], path: str | Path = "<dict>") -> Envelop
     """Validate the top-level ``envelope:`` section of a vehicle config mapping."""
     sec = Section(data, path).section("envelope")
     sec.only(("mach_min", "mach_max", "altitude_min_m", "altitude_max_m",
-                      "alpha_min_deg", "alpha_max_deg", "bank_max_deg"))
+              "alpha_min_deg", "alpha_max_deg", "bank_max_deg", "hold_margin"))
     m0, m1 = sec.ordered("mach_min", "mach_max", positive=True)
     h0, h1 = sec.ordered("altitude_min_m", "altitude_max_m", min=-500.0)
     a0, a1 = sec.ordered("alpha_min_deg", "alpha_max_deg", DEG, min=-90.0, max=90.0)
     bank = sec.float("bank_max_deg", positive=True, max=90.0) * DEG
+    hm = sec.section("hold_margin")
+    hm.only(("altitude_m", "mach"))
+    dh = hm.float("altitude_m", min=0.0, max=0.25 * (h1 - h0))
+    dm = hm.float("mach", min=0.0, max=0.25 * (m1 - m0))
     return Envelope(mach_min=m0, mach_max=m1, altitude_min_m=h0, altitude_max_m=h1,
-                    alpha_min_rad=a0, alpha_max_rad=a1, bank_max_rad=bank, source=str(path))
+                    alpha_min_rad=a0, alpha_max_rad=a1, bank_max_rad=bank, source=str(path),
+                    hold_altitude_margin_m=dh, hold_mach_margin=dm)
 
 
 def parse_navgate_config(data: dict[str, Any], path: str | Path = "<dict>") -> NavGateConfig:

@@ -42,6 +42,7 @@ the configured flight-termination output set on the outputs.
 
 from __future__ import annotations
 
+import math
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -65,7 +66,7 @@ from flightsw.navgate import NavGate, NavPhase
 from flightsw.prearm import load_prearm_config, run_prearm
 from flightsw.record import RecordRing, new_record
 from src_common.config import Section
-from src_common.state import N_NAV, NAV_ACT, NAV_ALT, NAV_MACH, NAV_T, NAV_X
+from src_common.state import N_NAV, NAV_ACT, NAV_ALT, NAV_MACH, NAV_T, NAV_VT, NAV_X
 
 
 def load_executive_rate() -> float:
@@ -196,6 +197,10 @@ class FlightApp:
         self._hold_alt: float | None = None
         self._hold_spd: float | None = None
         self._climb_rate = 0.0
+        from flightsw.vehicle_port import load_ground_command_config
+
+        # the rate of an envelope-protection climb or descent (flightsw.mission_check)
+        self._protect_climb_rate = load_ground_command_config().climb_rate_m_s
         self._lq_maxima: dict[str, float] = {}  # Bryson maxima set by the ground
         self._weights = None  # the flown weight set, once asked for
         self.port = None  # the ground link's port, once attach_link() made it
@@ -456,12 +461,28 @@ class FlightApp:
             hal.arm()
 
     def _enter_hold(self, clock: float, nav) -> None:
-        if self._hold_alt is None and self._hold_spd is None:
+        from flightsw.mission_check import hold_inside_envelope
+
+        alt, spd, rate = self._hold_alt, self._hold_spd, self._climb_rate
+        # envelope protection: a hold entered outside the envelope's hold margins
+        # (a failsafe or a mode change near its edge) returns inside them. The
+        # ground's targets were checked against the envelope when they were set
+        # and are flown as they are.
+        src = self.nav if nav is None else nav
+        h = float(src[NAV_ALT]) if alt is None else alt
+        v = float(src[NAV_VT]) if spd is None else spd
+        if math.isfinite(h) and math.isfinite(v):
+            hp, vp = hold_inside_envelope(h, v, self.gate.cfg.envelope)
+            if alt is None and hp != h:
+                alt, rate = hp, self._protect_climb_rate
+            if spd is None and vp != v:
+                spd = vp
+        if alt is None and spd is None:
             self.chain.enter_hold(clock, nav)
         else:
-            self.chain.enter_hold(clock, nav, altitude_m=self._hold_alt,
-                                  airspeed_m_s=self._hold_spd,
-                                  climb_rate_m_s=self._climb_rate)
+            self.chain.enter_hold(clock, nav, altitude_m=alt, airspeed_m_s=spd,
+                                  climb_rate_m_s=rate if rate > 0.0
+                                  else self._protect_climb_rate)
 
     # ------------------------------------------------- ground requests
     # Called by the port's service() in the commander task (between ticks).

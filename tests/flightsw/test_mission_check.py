@@ -174,3 +174,23 @@ def test_lift_column_interpolates_the_table_linearly():
     mid = LIFT.column(5500.0, 0.45)
     corners = LIFT.cl[:, i:i + 2, j:j + 2]
     assert np.allclose(mid, corners.mean(axis=(1, 2)))
+
+
+def test_hold_inside_envelope_clamps_to_the_margins_with_the_isa_speed_of_sound():
+    import dataclasses
+
+    from flightsw.mission_check import hold_inside_envelope
+
+    env = dataclasses.replace(ENV, hold_altitude_margin_m=200.0, hold_mach_margin=0.02)
+    # inside: unchanged, bit for bit
+    assert hold_inside_envelope(5000.0, 140.0, env) == (5000.0, 140.0)
+    # below the floor's margin and too slow: 210 m, Mach 0.10 there
+    # (ISA at 210 m: T = 288.15 - 0.0065 * 210 K, a = sqrt(1.4 * 287.05287 T))
+    h, v = hold_inside_envelope(50.0, 10.0, env)
+    a = math.sqrt(1.4 * 287.05287 * (288.15 - 0.0065 * 210.0))
+    assert h == 210.0 and v == pytest.approx(0.10 * a, rel=1e-4)
+    # above the ceiling's margin and too fast: 11800 m (stratosphere from
+    # 11000 m geopotential: 216.65 K), Mach 0.68
+    h, v = hold_inside_envelope(12500.0, 400.0, env)
+    a = math.sqrt(1.4 * 287.05287 * 216.65)
+    assert h == 11800.0 and v == pytest.approx(0.68 * a, rel=1e-4)

@@ -19,7 +19,7 @@ from flightsw.scenario import load_scenario, schedule_for, start_state
 from flightsw.vehicle import FlightApp, VehicleSpec
 from sim.model import Simulator
 from src_common.config import load_airframe, load_yaml, resolve_config
-from src_common.state import NAV_ACT, NAV_ALT, NAV_MACH
+from src_common.state import NAV_ACT, NAV_ALT, NAV_MACH, NAV_VT
 
 pytestmark = pytest.mark.slow
 
@@ -263,3 +263,35 @@ def test_a_control_chain_fault_is_the_task_fault_failsafe():
     ev = next(e for e in app.failsafe.events if e.source == "task_fault")
     assert ev.set and "controller" in ev.detail and ev.level == 1
     assert app.commander.state.failsafe == 1  # hold, config/vehicle.yaml
+
+
+def test_a_hold_entered_outside_the_envelopes_margins_is_flown_back_inside_them():
+    """The hold's targets when it is entered at the envelope's edge (the flight
+    back is guidance's altitude and speed change, tested with the ground's
+    DO_CHANGE_ALTITUDE and DO_CHANGE_SPEED)."""
+    from flightsw.mission_check import isa_density_sound
+    from flightsw.vehicle_port import load_ground_command_config
+
+    app, exe, hal, sim = _vehicle()
+    env = app.gate.cfg.envelope
+    calls = []
+    app.chain.enter_hold = lambda clock, nav, **kw: calls.append(kw)
+    nav = np.array(sim.nav)
+    rate = load_ground_command_config().climb_rate_m_s
+    # inside the margins: the hold of entry, untouched
+    app._enter_hold(0.0, nav)
+    assert calls[-1] == {}
+    # 30 m above the ceiling's margin, at Mach 0.69 (inside the envelope's 0.7)
+    top = env.altitude_max_m - env.hold_altitude_margin_m
+    nav[NAV_ALT] = top + 30.0
+    _, a_top = isa_density_sound(top)
+    _, a_in = isa_density_sound(top + 30.0)
+    nav[NAV_VT] = 0.69 * a_in
+    app._enter_hold(0.0, nav)
+    kw = calls[-1]
+    assert kw["altitude_m"] == top and kw["climb_rate_m_s"] == rate
+    assert kw["airspeed_m_s"] == pytest.approx((env.mach_max - env.hold_mach_margin) * a_top)
+    # a ground target is flown as set (it was checked against the envelope)
+    app._hold_alt, app._climb_rate = top + 50.0, 1.0
+    app._enter_hold(0.0, nav)
+    assert calls[-1]["altitude_m"] == top + 50.0 and calls[-1]["climb_rate_m_s"] == 1.0
