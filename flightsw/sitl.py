@@ -240,6 +240,11 @@ def build_parser(prog: str | None = None) -> Parser:
     ap.add_argument("--link-port", type=int_range(0, 65535), default=None, metavar="N",
                     help="the ground link's local UDP port (0: any free port; default: "
                          "config/link.yaml's, 14580)")
+    ap.add_argument("--signing-key", default=None, metavar="FILE",
+                    help="MAVLink 2 signing: FILE holds the 32-byte secret key as 64 "
+                         "hexadecimal characters; unsigned or wrongly signed commands, "
+                         "mission and parameter writes are then refused (replaces "
+                         "config/link.yaml's link.signing.key_file)")
     ap.add_argument("--gcs", action="append", default=None, metavar="HOST:PORT",
                     help="a ground station to send to from the start (repeatable; "
                          "replaces config/link.yaml's endpoints: QGroundControl on "
