@@ -14,6 +14,9 @@ bytes, truncated frames, broken CRCs, unknown ids, valid frames with NaN and
 infinite fields, spoofed system ids, crafted datagrams of frame headers
 every 10 bytes, wrongly signed commands. Throughout, the ground station (in
 this process, signed with ``--signed``) sends a REQUEST_MESSAGE every 100 ms.
+The flood comes from one address, so the per-source limit (``rate_limit``
+of config/link.yaml) drops most of it unread; ``--no-rate-limit`` turns it
+off to measure the parsing path (a flood as if from many addresses).
 
 Reported: each poll's wall time and its thread's CPU time (p50, p99, max;
 the difference is the scheduler's: 2 shared cores) quiet and under the flood,
@@ -52,7 +55,8 @@ def _pcts(us: list[float]) -> dict:
             "mean_us": round(float(a.mean()), 1)}
 
 
-def run(rate: float, duration: float, hz: float, quiet: float, signed: bool) -> dict:
+def run(rate: float, duration: float, hz: float, quiet: float, signed: bool,
+        rate_limit: bool = True) -> dict:
     from pymavlink.dialects.v20 import common as M
 
     from flightsw.link.port import FakeVehicle
@@ -66,6 +70,8 @@ def run(rate: float, duration: float, hz: float, quiet: float, signed: bool) -> 
         keyfile.write_text(key.hex())
     cfg = dataclasses.replace(load_link_config(signing_key=keyfile), bind_host="127.0.0.1",
                               bind_port=0, endpoints=())
+    if not rate_limit:
+        cfg = dataclasses.replace(cfg, rate_limit=None)
     v = FakeVehicle(auto_complete=True)
     v.set_state(alt=1000.0, airspeed=100.0)
     wall0 = time.time()
@@ -145,11 +151,14 @@ def run(rate: float, duration: float, hz: float, quiet: float, signed: bool) -> 
     keys = ("rx_datagrams", "rx_bytes", "rx_msgs", "rx_frames", "rx_bad_crc", "rx_truncated",
             "rx_junk_bytes", "rx_unknown_msgid", "rx_unknown_bytes", "rx_limited_polls",
             "rx_frame_budget_cuts", "rx_unsigned", "rx_unsigned_allowed", "rx_bad_signature",
-            "rx_replayed", "rx_old_timestamp", "rx_spoofed_sysid", "cmd_commands",
+            "rx_replayed", "rx_old_timestamp", "rx_spoofed_sysid", "rx_rate_limited",
+            "rx_msg_budget_drops", "cmd_commands",
             "cmd_accepted", "cmd_denied", "cmd_unsupported", "ignored_target",
             "service_errors")
     return {
         "rate_pps": rate, "duration_s": duration, "poll_hz": hz, "signed": signed,
+        "rate_limit": None if cfg.rate_limit is None else dataclasses.asdict(cfg.rate_limit),
+        "max_msgs_per_poll": cfg.max_msgs_per_poll,
         "max_datagrams_per_poll": cfg.max_datagrams_per_poll,
         "max_frames_per_poll": cfg.max_frames_per_poll,
         "quiet_poll": _pcts(polls["quiet"]), "flood_poll": _pcts(polls["flood"]),
@@ -170,14 +179,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quiet", type=float, default=2.0, help="seconds without the flood first")
     ap.add_argument("--hz", type=float, default=50.0, help="link polls per second")
     ap.add_argument("--signed", action="store_true", help="signing on (vehicle and station)")
+    ap.add_argument("--no-rate-limit", action="store_true",
+                    help="no per-source limit (the flood parsed as if from many addresses)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    r = run(a.rate, a.duration, a.hz, a.quiet, a.signed)
+    r = run(a.rate, a.duration, a.hz, a.quiet, a.signed, not a.no_rate_limit)
     if a.json:
         print(json.dumps(r, indent=1))
         return 0
     print(f"link flood: {a.rate:g} datagrams/s for {a.duration:g} s, polls at {a.hz:g} Hz, "
-          f"signing {'on' if a.signed else 'off'}")
+          f"signing {'on' if a.signed else 'off'}, per-source limit "
+          f"{'off' if a.no_rate_limit else 'on'}")
     for ph in ("quiet", "flood"):
         for kind in ("", "_cpu"):
             p = r[f"{ph}_poll{kind}"]

@@ -16,14 +16,23 @@ link:
   peer_timeout_s: 10.0         # a station not heard for this long is no longer answered
   # Bounded input per poll: whatever is beyond is left in the socket buffer
   # for the next poll (counted as deferred), never read in a loop.
-  max_datagrams_per_poll: 64
-  max_bytes_per_poll: 65536
+  max_datagrams_per_poll: 256
+  max_bytes_per_poll: 262144
   # Frames checked per poll (CRC, signature; valid or not): bounds a poll's
   # cost when datagrams are crafted to be full of frame headers.
   max_frames_per_poll: 128
   # Messages passed on per poll (decoded and answered: the costly part). No
   # datagram is read once this is spent; the rest waits for the next poll.
   max_msgs_per_poll: 16
+  # Per source address (host and port): a station sending faster than this has
+  # its datagrams dropped unread, so one flooding address neither costs parsing
+  # nor crowds the others out of max_datagrams_per_poll. Ground stations send a
+  # few to tens of datagrams a second (a mission upload: one per item).
+  rate_limit:
+    datagrams_per_s: 200.0
+    burst: 100.0               # datagrams at once after a quiet spell
+    max_sources: 64            # buckets kept (the one heard longest ago goes first)
+  max_peers: 16                # stations streamed to besides the endpoints
   # A request the vehicle has not completed after this long is answered FAILED.
   ticket_timeout_s: 1.0
   statustext_per_poll: 8       # events sent per poll at most (the rest wait)

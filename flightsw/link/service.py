@@ -31,7 +31,7 @@ from flightsw.link.commands import CommandHandler, Origin
 from flightsw.link.port import VehiclePort
 from flightsw.link.signing import Signer, SigningConfig, parse_signing, signing_off
 from flightsw.link.streams import STREAM_NAMES, StreamContext, Streams, servo_ranges
-from flightsw.link.transport import REJECT_KEYS, UdpTransport
+from flightsw.link.transport import REJECT_KEYS, RateLimit, UdpTransport
 from flightsw.record import RECORD_DTYPE
 from src_common.config import ConfigError, Section, config_dir, load_airframe, load_yaml
 from src_common.geo import GeoOrigin
@@ -56,6 +56,7 @@ COUNTER_ROWS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("LNK_REPLAY", ("rx_replayed", "rx_old_timestamp")),
     ("LNK_SPOOF", ("rx_spoofed_sysid",)),
     ("LNK_LIMIT", ("rx_limited_polls", "rx_frame_budget_cuts", "rx_msg_budget_drops")),
+    ("LNK_RATE", ("rx_rate_limited",)),
     ("LNK_CMD_NO", ("cmd_denied", "cmd_unsupported")),
     ("LNK_SVCERR", ("service_errors",)),
 )
@@ -98,6 +99,10 @@ class LinkConfig:
     #: (transport.UdpTransport's max_frames, max_msgs)
     max_frames_per_poll: int = 128
     max_msgs_per_poll: int = 16
+    #: per source address (transport.RateLimit); None: no limit
+    rate_limit: RateLimit | None = None
+    #: stations streamed to besides the endpoints
+    max_peers: int = 16
     #: MAVLink 2 signing (``signing:``; off without a key)
     signing: SigningConfig = field(default_factory=signing_off)
 
@@ -106,7 +111,7 @@ _KEYS = ("system_id", "component_id", "bind", "endpoints", "peer_timeout_s",
          "max_datagrams_per_poll", "max_bytes_per_poll", "ticket_timeout_s",
          "statustext_per_poll", "home", "version", "uid", "param_encoding", "streams",
          "max_stream_rate_hz", "airframe", "mission", "max_frames_per_poll", "max_msgs_per_poll",
-         "signing")
+         "signing", "rate_limit", "max_peers")
 
 
 def _port(sec: Section, key: str, allow_zero: bool) -> int:
@@ -180,8 +185,16 @@ def parse_link_config(data: dict[str, Any], path: str | Path = "<dict>",
         mission=sec.section("mission", required=False).data,
         max_frames_per_poll=sec.int("max_frames_per_poll", min=1),
         max_msgs_per_poll=sec.int("max_msgs_per_poll", min=1),
+        rate_limit=_rate_limit(sec.section("rate_limit")),
+        max_peers=sec.int("max_peers", min=1),
         signing=_signing(sec, path, signing_key),
     )
+
+
+def _rate_limit(sec: Section) -> RateLimit:
+    sec.only(("datagrams_per_s", "burst", "max_sources"))
+    return RateLimit(datagrams_per_s=sec.float("datagrams_per_s", positive=True),
+                     burst=sec.float("burst", min=1.0), max_sources=sec.int("max_sources", min=1))
 
 
 def _signing(sec: Section, path: str | Path, key: str | Path | None) -> SigningConfig:
@@ -285,7 +298,7 @@ class LinkService:
             (cfg.bind_host, cfg.bind_port), [(e.host, e.port) for e in cfg.endpoints],
             cfg.system_id, cfg.component_id, cfg.max_datagrams_per_poll,
             cfg.max_bytes_per_poll, cfg.peer_timeout_s, cfg.max_frames_per_poll,
-            cfg.max_msgs_per_poll, self.signer)
+            cfg.max_msgs_per_poll, self.signer, cfg.rate_limit, cfg.max_peers)
         self.mav = self.transport.mav
         try:
             ia = in_air if in_air is not None else load_commander_config().in_air

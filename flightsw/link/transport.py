@@ -52,8 +52,9 @@ STAT_KEYS = ("rx_datagrams", "rx_bytes", "rx_msgs", "rx_frames", "rx_frame_bytes
              "rx_unknown_bytes", "rx_limited_polls", "rx_frame_budget_cuts", "rx_errors",
              "rx_empty_datagrams", "rx_unsigned", "rx_unsigned_allowed", "rx_bad_signature",
              "rx_replayed", "rx_old_timestamp", "rx_spoofed_sysid", "rx_looped_back",
-             "rx_msg_budget_drops", "rx_undecodable", "tx_msgs", "tx_datagrams", "tx_bytes",
-             "tx_errors", "peers_added", "peers_expired")
+             "rx_msg_budget_drops", "rx_undecodable", "rx_rate_limited", "tx_msgs",
+             "tx_datagrams", "tx_bytes", "tx_errors", "peers_added", "peers_expired",
+             "peers_refused")
 #: the counters of frames refused after their CRC checked (a station's fault
 #: or an attack, not line noise)
 REJECT_KEYS = ("rx_unsigned", "rx_bad_signature", "rx_replayed", "rx_old_timestamp",
@@ -68,6 +69,24 @@ _crc16 = fastcrc.crc16.mcrf4xx
 _CRC_EXTRA = {mid: bytes((cls.crc_extra,)) for mid, cls in mavlink2.mavlink_map.items()}
 _VERDICT_STAT = {signing.UNSIGNED: "rx_unsigned", signing.BAD_SIGNATURE: "rx_bad_signature",
                  signing.REPLAYED: "rx_replayed", signing.OLD_TIMESTAMP: "rx_old_timestamp"}
+
+
+@dataclass(frozen=True)
+class RateLimit:
+    """Datagrams per source address: a token bucket each (HAL time), at most
+    ``max_sources`` buckets (the one heard longest ago goes first)."""
+
+    datagrams_per_s: float
+    burst: float
+    max_sources: int
+
+
+class _Bucket:
+    __slots__ = ("tokens", "t")
+
+    def __init__(self, tokens: float, t: float):
+        self.tokens = tokens
+        self.t = t
 
 
 @dataclass
@@ -110,18 +129,32 @@ class UdpTransport:
     signer : Signer, optional
         MAVLink 2 signing (:mod:`.signing`): every frame sent is signed and
         every frame received checked; frames refused are counted and dropped.
+    rate_limit : RateLimit, optional
+        A source address sending faster than this has its datagrams dropped
+        unread (``rx_rate_limited``, a few microseconds each), so a flood from
+        one address neither costs parsing nor crowds the other stations out of
+        the per-poll bound (they are not counted in ``rx_datagrams``, but in
+        the ``max_datagrams`` bound).
+    max_peers : int
+        At most this many stations are sent to besides the endpoints (without
+        signing anyone can be a peer: a bound on what we send); others heard
+        are answered directly but not streamed to (``peers_refused``).
     """
 
     def __init__(self, bind: Address, endpoints: list[Address], sysid: int, compid: int = 1,
                  max_datagrams: int = 64, max_bytes: int = 65536,
                  peer_timeout_s: float = 10.0, max_frames: int = 128, max_msgs: int = 16,
-                 signer: signing.Signer | None = None):
+                 signer: signing.Signer | None = None, rate_limit: RateLimit | None = None,
+                 max_peers: int = 16):
         self.sysid = int(sysid)
         self.compid = int(compid)
         self.max_datagrams = int(max_datagrams)
         self.max_bytes = int(max_bytes)
         self.max_frames = int(max_frames)
         self.max_msgs = int(max_msgs)
+        self.rate_limit = rate_limit
+        self.max_peers = int(max_peers)
+        self._buckets: dict[Address, _Bucket] = {}
         self.peer_timeout_s = float(peer_timeout_s)
         self.endpoints: list[Address] = [(str(h), int(p)) for h, p in endpoints]
         self.peers: dict[Address, Peer] = {}
@@ -184,6 +217,9 @@ class UdpTransport:
                     limited = False
                     break
                 continue
+            if self.rate_limit is not None and not self._admit(addr, t):
+                st["rx_rate_limited"] += 1
+                continue
             st["rx_datagrams"] += 1
             st["rx_bytes"] += n
             nbytes += n
@@ -197,6 +233,22 @@ class UdpTransport:
         if limited:
             st["rx_limited_polls"] += 1  # input may be waiting: read next poll
         return out
+
+    def _admit(self, addr: Address, t: float) -> bool:
+        """One token from ``addr``'s bucket at ``t``, if it has one."""
+        rl = self.rate_limit
+        b = self._buckets.get(addr)
+        if b is None:
+            if len(self._buckets) >= rl.max_sources:
+                del self._buckets[min(self._buckets, key=lambda a: self._buckets[a].t)]
+            b = self._buckets[addr] = _Bucket(rl.burst, t)
+        else:
+            b.tokens = min(rl.burst, b.tokens + (t - b.t) * rl.datagrams_per_s)
+            b.t = t
+        if b.tokens < 1.0:
+            return False
+        b.tokens -= 1.0
+        return True
 
     def parse_datagram(self, data: bytes,
                        addr: Address = ("", 0)) -> list[mavlink2.MAVLink_message]:
@@ -334,6 +386,9 @@ class UdpTransport:
         if p is None:
             if sysid == self.sysid:
                 return  # our own system's id: never a ground station
+            if len(self.peers) >= self.max_peers:
+                self.stats["peers_refused"] += 1
+                return
             self.peers[addr] = Peer(addr, t, sysid, compid)
             self.stats["peers_added"] += 1
             self._rebuild_dests()

@@ -384,7 +384,7 @@ def test_a_flood_is_read_in_bounded_polls_and_the_link_recovers():
                 b = dict(tr.stats)
                 r.svc.poll(k * 0.02)
                 d = {key: tr.stats[key] - b[key] for key in tr.stats}
-                assert d["rx_datagrams"] <= tr.max_datagrams
+                assert d["rx_datagrams"] + d["rx_rate_limited"] <= tr.max_datagrams
                 assert d["rx_frames"] + d["rx_bad_crc"] + d["rx_unknown_msgid"] <= tr.max_frames
                 assert d["rx_msgs"] <= tr.max_msgs
                 k += 1
@@ -400,6 +400,11 @@ def test_a_flood_is_read_in_bounded_polls_and_the_link_recovers():
         assert st_["service_errors"] == 0
         assert st_["rx_limited_polls"] > 0 and st_["rx_datagrams"] <= f.sent
         assert st_["rx_bad_crc"] > 0 and st_["rx_spoofed_sysid"] > 0
+        # one flooding address: what it sends beyond its rate is dropped unread
+        rl = tr.rate_limit
+        assert st_["rx_datagrams"] <= rl.burst + rl.datagrams_per_s * k * 0.02
+        assert st_["rx_rate_limited"] > f.sent / 2  # (the kernel dropped what overflowed)
+        assert st_["rx_datagrams"] + st_["rx_rate_limited"] <= f.sent
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         s.bind(("127.0.0.1", 0))
         r.sent.clear()
@@ -417,3 +422,67 @@ def test_a_flood_is_read_in_bounded_polls_and_the_link_recovers():
     finally:
         r.svc.close()
 
+
+
+def test_a_flooding_address_is_rate_limited_and_another_station_served():
+    r = Rig()
+    tr = r.svc.transport
+    rl = tr.rate_limit
+    try:
+        a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        a.bind(("127.0.0.1", 0))
+        b.bind(("127.0.0.1", 0))
+        a.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
+        addr = ("127.0.0.1", r.svc.address[1])
+        enc = M.MAVLink(None, srcSystem=255, srcComponent=190)
+        junk = bytes(range(200))  # no frame: what a noisy radio or a fuzzer sends
+        n = 60  # 2 n + 1 datagrams: within the socket buffer
+        for _ in range(n):
+            a.sendto(junk, addr)
+        b.sendto(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0,
+                                                M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0,
+                                                0, 0).pack(enc), addr)
+        for _ in range(n):
+            a.sendto(junk, addr)
+        time.sleep(0.05)
+        r.sent.clear()
+        r.svc.poll(0.0)
+        r.svc.poll(0.0)  # the rest of A's (the first poll read max_datagrams_per_poll)
+        st_ = r.svc.stats()
+        # the token bucket: a burst from A, the rest dropped unread; B's command answered
+        assert st_["rx_datagrams"] == rl.burst + 1
+        assert st_["rx_rate_limited"] == 2 * n - rl.burst
+        assert [(m.command, to) for m, to in r.sent if m.get_type() == "COMMAND_ACK"] == \
+            [(M.MAV_CMD_REQUEST_MESSAGE, b.getsockname())]
+        # refilled at datagrams_per_s of HAL time
+        for _ in range(100):
+            a.sendto(junk, addr)
+        time.sleep(0.05)
+        r.svc.poll(0.25)
+        st2 = r.svc.stats()
+        assert st2["rx_datagrams"] - st_["rx_datagrams"] == int(0.25 * rl.datagrams_per_s)
+        a.close()
+        b.close()
+    finally:
+        r.svc.close()
+
+
+def test_the_peer_table_is_bounded():
+    r = Rig()
+    tr = r.svc.transport
+    try:
+        enc = M.MAVLink(None, srcSystem=255, srcComponent=190)
+        hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0,
+                                         3).pack(enc)
+        socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(tr.max_peers + 4)]
+        for s in socks:
+            s.sendto(hb, ("127.0.0.1", r.svc.address[1]))
+        time.sleep(0.05)
+        r.svc.poll(0.0)  # stops at max_msgs_per_poll (16) heartbeats
+        r.svc.poll(0.02)
+        assert len(tr.peers) == tr.max_peers and tr.stats["peers_refused"] == 4
+        for s in socks:
+            s.close()
+    finally:
+        r.svc.close()

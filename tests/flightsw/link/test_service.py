@@ -109,8 +109,12 @@ def test_events_become_statustext_long_ones_in_chunks(rig):
     assert _count(_run(svc, st, 0.2, 1.0), "STATUSTEXT") == 0
 
 
-def test_junk_datagrams_counted_and_the_link_goes_on(rig):
-    v, svc, st = rig
+def test_junk_datagrams_counted_and_the_link_goes_on():
+    # 64 datagrams a poll and no per-source limit: the bound alone spreads the junk
+    v = FakeVehicle(auto_complete=True)
+    v.set_state(alt=1000.0, airspeed=100.0)
+    svc = LinkService(v, _cfg(max_datagrams_per_poll=64, rate_limit=None), 0.0, services=False)
+    st = Station(svc)
     raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         for k in range(200):
@@ -127,6 +131,8 @@ def test_junk_datagrams_counted_and_the_link_goes_on(rig):
     st.conn.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     got = _run(svc, st, 3.0, 3.1)
     assert [m.result for m in got if m.get_type() == "COMMAND_ACK"] == [M.MAV_RESULT_ACCEPTED]
+    svc.close()
+    st.conn.close()
 
 
 def test_gcs_heartbeat_bookkeeping(rig):
