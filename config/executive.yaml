@@ -12,6 +12,12 @@ health:
 # it would not fit in what is left of this tick (elapsed + budget).
 inline_admission: {enabled: true, tick_fraction: 0.8}
 max_events: 200
+# Outside lockstep: the interpreter's thread switch interval during a run. A
+# worker thread (the ground link, telemetry, the log) holding the GIL keeps it
+# up to this long after the chain's sleep ends; CPython's default is 5 ms,
+# half a tick. Measured (a thread busy in Python, 100 Hz sleeps): wake-up
+# lateness median 5.2 ms at 5 ms, 0.68 ms at 0.5 ms. Omit to leave it as is.
+gil_switch_interval_us: 500.0
 groups:
   # chain: the control chain, run first every due tick, tasks in `order`.
   control: {rate_hz: 100.0, chain: true}

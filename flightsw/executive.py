@@ -45,6 +45,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import threading
 from collections import deque
 from collections.abc import Callable
@@ -107,6 +108,9 @@ class ExecutiveConfig:
     admission: bool
     tick_fraction: float
     max_events: int
+    #: outside lockstep, the interpreter's thread switch interval during a run
+    #: (None: left as it is); see ``config/executive.yaml``
+    switch_interval_s: float | None = None
 
     @property
     def period_s(self) -> float:
@@ -185,6 +189,8 @@ def parse_executive_config(data: dict[str, Any], path: str | Path = "<dict>") ->
         admission=adm.bool("enabled", True),
         tick_fraction=adm.float("tick_fraction", 0.8, min=0.0, max=1.0),
         max_events=root.int("max_events", 200, min=1),
+        switch_interval_s=(None if root.data.get("gil_switch_interval_us") is None else
+                           root.float("gil_switch_interval_us", min=50.0, max=5000.0) * 1e-6),
     )
 
 
@@ -389,6 +395,7 @@ class Executive:
         self.chain_ok = True
         self._reset_seen = hal.reset_count
         self._started = False
+        self._saved_switch: float | None = None  # the switch interval before start()
         self._stop = False
         self._tick_perf0 = 0.0
         self._perf_start = 0.0
@@ -425,6 +432,12 @@ class Executive:
         self.k = 0
         self._perf_start = hal.perf_counter()
         self._started = True
+        si = self.cfg.switch_interval_s
+        if si is not None and not lockstep and self._saved_switch is None:
+            # A thread that holds the GIL keeps it for up to the switch interval
+            # after the chain's sleep ends (CPython's default 5 ms: half a tick)
+            self._saved_switch = sys.getswitchinterval()
+            sys.setswitchinterval(si)
         for t in self.tasks.values():
             if t.state == UNBOUND and t.spec.optional and not t.group.chain:
                 t.state = DISABLED
@@ -451,6 +464,9 @@ class Executive:
             w.thread.join(timeout=0.1)  # a hung task's thread is a daemon: left behind
         self._workers.clear()
         self._perf_end = self.hal.perf_counter()
+        if self._saved_switch is not None:
+            sys.setswitchinterval(self._saved_switch)
+            self._saved_switch = None
 
     def run(self, duration_s: float | None = None, max_ticks: int | None = None,
             stats_json: str | Path | None = None) -> dict[str, Any]:

@@ -361,3 +361,20 @@ def test_an_optional_task_left_unbound_is_disabled_not_reported():
     health = exe.health()
     assert health["link"] == DISABLED and exe.tasks["link"].last_ok_tick == -1
     assert health["telemetry"] == "unbound"
+
+
+@pytest.mark.parametrize("lockstep", [False, True])
+def test_switch_interval_set_for_a_real_time_run_and_restored(lockstep):
+    import sys
+
+    before = sys.getswitchinterval()
+    hal = FakeHal()
+    hal.lockstep = lockstep
+    exe = Executive(hal, cfg(gil_switch_interval_us=500.0))
+    Recorder(exe, hal)
+    seen = []
+    exe.bind("telemetry", lambda t: seen.append(sys.getswitchinterval()))
+    exe.run(max_ticks=20)
+    assert seen and all(v == pytest.approx(5e-4 if not lockstep else before) for v in seen)
+    assert sys.getswitchinterval() == before
+    assert load_executive_config().switch_interval_s == pytest.approx(5e-4)
