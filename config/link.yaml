@@ -21,6 +21,9 @@ link:
   # Frames checked per poll (CRC, signature; valid or not): bounds a poll's
   # cost when datagrams are crafted to be full of frame headers.
   max_frames_per_poll: 128
+  # ... and per datagram: the work between two socket reads (each releases the
+  # GIL: what the link thread can keep the control chain waiting, about 0.3 ms)
+  max_frames_per_datagram: 32
   # Messages passed on per poll (decoded and answered: the costly part). No
   # datagram is read once this is spent; the rest waits for the next poll.
   max_msgs_per_poll: 16

@@ -99,6 +99,8 @@ class LinkConfig:
     #: (transport.UdpTransport's max_frames, max_msgs)
     max_frames_per_poll: int = 128
     max_msgs_per_poll: int = 16
+    #: frames checked per datagram (transport.UdpTransport's max_frames_datagram)
+    max_frames_per_datagram: int = 32
     #: per source address (transport.RateLimit); None: no limit
     rate_limit: RateLimit | None = None
     #: stations streamed to besides the endpoints
@@ -111,7 +113,8 @@ _KEYS = ("system_id", "component_id", "bind", "endpoints", "peer_timeout_s",
          "max_datagrams_per_poll", "max_bytes_per_poll", "ticket_timeout_s",
          "statustext_per_poll", "home", "version", "uid", "param_encoding", "streams",
          "max_stream_rate_hz", "airframe", "mission", "max_frames_per_poll", "max_msgs_per_poll",
-         "signing", "rate_limit", "max_peers")
+         "signing", "rate_limit", "max_peers",
+         "max_frames_per_datagram")
 
 
 def _port(sec: Section, key: str, allow_zero: bool) -> int:
@@ -185,6 +188,7 @@ def parse_link_config(data: dict[str, Any], path: str | Path = "<dict>",
         mission=sec.section("mission", required=False).data,
         max_frames_per_poll=sec.int("max_frames_per_poll", min=1),
         max_msgs_per_poll=sec.int("max_msgs_per_poll", min=1),
+        max_frames_per_datagram=sec.int("max_frames_per_datagram", min=1),
         rate_limit=_rate_limit(sec.section("rate_limit")),
         max_peers=sec.int("max_peers", min=1),
         signing=_signing(sec, path, signing_key),
@@ -298,7 +302,8 @@ class LinkService:
             (cfg.bind_host, cfg.bind_port), [(e.host, e.port) for e in cfg.endpoints],
             cfg.system_id, cfg.component_id, cfg.max_datagrams_per_poll,
             cfg.max_bytes_per_poll, cfg.peer_timeout_s, cfg.max_frames_per_poll,
-            cfg.max_msgs_per_poll, self.signer, cfg.rate_limit, cfg.max_peers)
+            cfg.max_msgs_per_poll, self.signer, cfg.rate_limit, cfg.max_peers,
+            cfg.max_frames_per_datagram)
         self.mav = self.transport.mav
         try:
             ia = in_air if in_air is not None else load_commander_config().in_air

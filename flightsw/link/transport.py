@@ -121,6 +121,10 @@ class UdpTransport:
         (pymavlink's decoding of each took 0.15 s for one 64 KB datagram); past
         the budget the rest of the datagram is dropped
         (``rx_frame_budget_cuts``) and the next datagrams wait.
+    max_frames_datagram : int
+        The same for one datagram: the pymavlink-free work between two socket
+        reads (each read releases the GIL, so this bounds how long the link's
+        thread keeps the control chain's thread waiting).
     max_msgs : int
         Message budget per :meth:`receive`: frames that passed every check and
         are decoded and handed on (the expensive part: decoding, then the
@@ -145,13 +149,14 @@ class UdpTransport:
                  max_datagrams: int = 64, max_bytes: int = 65536,
                  peer_timeout_s: float = 10.0, max_frames: int = 128, max_msgs: int = 16,
                  signer: signing.Signer | None = None, rate_limit: RateLimit | None = None,
-                 max_peers: int = 16):
+                 max_peers: int = 16, max_frames_datagram: int = 32):
         self.sysid = int(sysid)
         self.compid = int(compid)
         self.max_datagrams = int(max_datagrams)
         self.max_bytes = int(max_bytes)
         self.max_frames = int(max_frames)
         self.max_msgs = int(max_msgs)
+        self.max_frames_datagram = int(max_frames_datagram)
         self.rate_limit = rate_limit
         self.max_peers = int(max_peers)
         self._buckets: dict[Address, _Bucket] = {}
@@ -276,6 +281,7 @@ class UdpTransport:
         i, n = 0, len(data)
         last = None
         nxt = _Markers(data)
+        checks = 0
         while i < n:
             j = nxt.find(i)
             if j < 0:
@@ -307,11 +313,12 @@ class UdpTransport:
                 st["rx_junk_bytes"] += 1
                 i += 1  # a marker byte inside junk: look for a real frame after it
                 continue
-            if self._budget <= 0:
+            if self._budget <= 0 or checks >= self.max_frames_datagram:
                 st["rx_frame_budget_cuts"] += 1
                 st["rx_junk_bytes"] += n - i
                 break
             self._budget -= 1
+            checks += 1
             extra = _CRC_EXTRA.get(msgid)
             if extra is None:
                 # no CRC_EXTRA for an unknown id: the frame cannot be verified. Skip

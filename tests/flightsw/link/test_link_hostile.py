@@ -119,7 +119,7 @@ def test_arbitrary_bytes_never_raise_and_are_accounted(tr, data):
     d = _delta(tr, b)
     assert d["rx_msgs"] == len(got) and d["rx_bytes"] == len(data)
     _accounted(d)
-    assert d["rx_frames"] <= tr.max_frames and d["rx_msgs"] <= tr.max_msgs
+    assert d["rx_frames"] <= tr.max_frames_datagram and d["rx_msgs"] <= tr.max_msgs
 
 
 @SETTINGS
@@ -173,16 +173,34 @@ def test_junk_around_and_a_broken_frame_between_valid_ones(tr, fs, pre, post, fl
     _accounted(d)
 
 
-def test_crafted_headers_cost_at_most_the_frame_budget(tr):
+def test_crafted_headers_cost_at_most_the_frame_budgets(tr):
     # a header claiming a 255-byte HEARTBEAT every 10 bytes: pymavlink decoded
-    # each one (0.15 s for 64 KB); here at most max_frames CRC checks, counted
+    # each one (0.15 s for 64 KB); here at most max_frames_datagram CRC checks
+    # per datagram and max_frames per poll, counted
     crafted = bytes([0xFD, 0xFF, 0, 0, 0, 255, 190, 0, 0, 0]) * 6500
     b = _snapshot(tr)
     assert tr.parse_datagram(crafted) == []
     d = _delta(tr, b)
     assert d["rx_frame_budget_cuts"] == 1
-    assert d["rx_bad_crc"] + d["rx_unknown_msgid"] == tr.max_frames
+    assert d["rx_bad_crc"] + d["rx_unknown_msgid"] == tr.max_frames_datagram
     _accounted(d)
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
+    for _ in range(10):
+        s.sendto(crafted[:1400], tr.address)
+    s.close()
+    time.sleep(0.05)
+    b = _snapshot(tr)
+    tr.receive(0.0)
+    d = _delta(tr, b)
+    per = tr.max_frames_datagram
+    assert d["rx_bad_crc"] + d["rx_unknown_msgid"] == tr.max_frames  # the poll's budget
+    assert d["rx_datagrams"] == tr.max_frames // per and d["rx_frame_budget_cuts"] == \
+        tr.max_frames // per
+    assert d["rx_limited_polls"] == 1
+    for _ in range(4):
+        tr.receive(1.0)  # the rest is read by the next polls
+    assert tr.stats["rx_datagrams"] - b["rx_datagrams"] == 10
 
 
 # ---------------------------------------------------------------------- handlers
