@@ -26,7 +26,8 @@ zero), and a surface that lags or is slow still moves (not still), so neither
 condition alone is enough and both together are the signature. A surface
 stuck where it is commanded to stay is not detected, and needs not be: it
 does what it is told. A measurement whose time has not advanced (a stale or
-frozen nav) is not compared.
+frozen nav) is not compared; after a gap of more than one and a half ticks
+(a nav dropout, a slip) the model restarts from the measured positions.
 
 The feedback must be the surfaces' measured positions: a HAL that reports
 its own commands there (the hardware binding's echo) would look like an
@@ -323,6 +324,11 @@ class StuckDetector:
             self._meas[i] = meas[i]
         if not t > self._t_last:
             return 0  # the same (or an older) measurement: a stale nav says nothing new
+        if t - self._t_last > 1.5 * self.dt:
+            # ticks without a measurement (a nav dropout, a slip, the first one):
+            # the model did not see what the surfaces did meanwhile; start again
+            # from where they are
+            self.reset(self._meas, t)
         self._t_last = t
         found = detect_step(t, self._meas, self.expected, self._anchor, self._t_anchor,
                             self._t_away, self.stuck, self.cfg.residual_rad,

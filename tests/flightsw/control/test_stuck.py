@@ -138,6 +138,19 @@ def test_a_stale_measurement_is_not_compared(af, scfg):
     assert f == 0b0010 and t == pytest.approx(DT + scfg.persist_s, abs=DT + 1e-9)
 
 
+def test_after_a_gap_the_model_restarts_from_the_measurement(af, scfg):
+    """A nav dropout: the surfaces went on without the model seeing them; each
+    measurement after a gap of more than 1.5 ticks restarts the model there."""
+    det = StuckDetector(scfg, af.actuators, DT, instant=True)
+    det.reset(np.zeros(4), 0.0)
+    cmd = np.array([0.0, 5 * DEG, 0.0, 0.0, 0.5])
+    for k in range(100):  # one measurement every 2 ticks, at 0 deg, model at 5 deg
+        det.predict(cmd, DT)
+        det.predict(cmd, DT)
+        assert det.update((k + 1) * 2 * DT, np.zeros(4)) == 0
+        assert det.expected[1] == 0.0
+
+
 def test_config_errors_name_the_key(tmp_path):
     src = load_allocation_config().source
     text = open(src).read()
