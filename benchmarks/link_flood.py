@@ -14,9 +14,10 @@ bytes, truncated frames, broken CRCs, unknown ids, valid frames with NaN and
 infinite fields, spoofed system ids, crafted datagrams of frame headers
 every 10 bytes, wrongly signed commands. Throughout, the ground station (in
 this process, signed with ``--signed``) sends a REQUEST_MESSAGE every 100 ms.
-The flood comes from one address, so the per-source limit (``rate_limit``
-of config/link.yaml) drops most of it unread; ``--no-rate-limit`` turns it
-off to measure the parsing path (a flood as if from many addresses).
+The flood comes from one address (``--sources N``: N addresses in turn), so
+the per-source limit (``rate_limit`` of config/link.yaml) drops most of it
+unread; ``--no-rate-limit`` turns the limit off to measure the parsing path
+(what a flood from more addresses than the limit keeps buckets for costs).
 
 Reported: each poll's wall time and its thread's CPU time (p50, p99, max;
 the difference is the scheduler's: 2 shared cores) quiet and under the flood,
@@ -56,7 +57,7 @@ def _pcts(us: list[float]) -> dict:
 
 
 def run(rate: float, duration: float, hz: float, quiet: float, signed: bool,
-        rate_limit: bool = True) -> dict:
+        rate_limit: bool = True, sources: int = 1) -> dict:
     from pymavlink.dialects.v20 import common as M
 
     from flightsw.link.port import FakeVehicle
@@ -93,7 +94,7 @@ def run(rate: float, duration: float, hz: float, quiet: float, signed: bool,
     answered = {"quiet": 0, "flood": 0}
     busy = {"quiet": 0.0, "flood": 0.0}
     span = {"quiet": 0.0, "flood": 0.0}
-    flood = Flood(svc.address, rate, duration)
+    flood = Flood(svc.address, rate, duration, sources=sources)
     t_start = time.monotonic()
     t_flood = t_start + quiet
     t_end = t_flood + duration
@@ -157,6 +158,7 @@ def run(rate: float, duration: float, hz: float, quiet: float, signed: bool,
             "service_errors")
     return {
         "rate_pps": rate, "duration_s": duration, "poll_hz": hz, "signed": signed,
+        "sources": sources,
         "rate_limit": None if cfg.rate_limit is None else dataclasses.asdict(cfg.rate_limit),
         "max_msgs_per_poll": cfg.max_msgs_per_poll,
         "max_datagrams_per_poll": cfg.max_datagrams_per_poll,
@@ -179,17 +181,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quiet", type=float, default=2.0, help="seconds without the flood first")
     ap.add_argument("--hz", type=float, default=50.0, help="link polls per second")
     ap.add_argument("--signed", action="store_true", help="signing on (vehicle and station)")
+    ap.add_argument("--sources", type=int, default=1,
+                    help="flood from this many source addresses")
     ap.add_argument("--no-rate-limit", action="store_true",
                     help="no per-source limit (the flood parsed as if from many addresses)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    r = run(a.rate, a.duration, a.hz, a.quiet, a.signed, not a.no_rate_limit)
+    r = run(a.rate, a.duration, a.hz, a.quiet, a.signed, not a.no_rate_limit, a.sources)
     if a.json:
         print(json.dumps(r, indent=1))
         return 0
     print(f"link flood: {a.rate:g} datagrams/s for {a.duration:g} s, polls at {a.hz:g} Hz, "
           f"signing {'on' if a.signed else 'off'}, per-source limit "
-          f"{'off' if a.no_rate_limit else 'on'}")
+          f"{'off' if a.no_rate_limit else 'on'}, {a.sources} source address(es)")
     for ph in ("quiet", "flood"):
         for kind in ("", "_cpu"):
             p = r[f"{ph}_poll{kind}"]

@@ -10,7 +10,7 @@ tests.flightsw.link.flood HOST:PORT --rate R --duration S``) so the flooder
 does not share the vehicle's interpreter (the GIL). Use from a test::
 
     from tests.flightsw.link.flood import Flood
-    with Flood(("127.0.0.1", port), rate_pps=10_000, duration_s=10.0) as f:
+    with Flood(("127.0.0.1", port), rate_pps=10_000, duration_s=10.0, sources=1) as f:
         ...  # fly / poll the link
     print(f.sent)  # datagrams sent (read from the child's output)
 """
@@ -100,12 +100,14 @@ def hostile_datagrams(seed: int = 0, n: int = 256) -> list[bytes]:
 
 
 def flood(address: tuple[str, int], rate_pps: float, duration_s: float,
-          datagrams: list[bytes] | None = None, seed: int = 0) -> int:
+          datagrams: list[bytes] | None = None, seed: int = 0, sources: int = 1) -> int:
     """Send ``datagrams`` (default :func:`hostile_datagrams`) round robin to
-    ``address`` at ``rate_pps`` for ``duration_s`` (paced every millisecond);
-    returns how many were sent. Uses the wall and monotonic clocks (test code)."""
+    ``address`` at ``rate_pps`` for ``duration_s`` (paced every millisecond),
+    from ``sources`` sockets in turn (each its own source address: more than
+    the link's ``rate_limit.max_sources`` defeats the per-source limit);
+    returns how many were sent. Uses the monotonic clock (test code)."""
     data = datagrams or hostile_datagrams(seed)
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(max(1, sources))]
     sent, k = 0, 0
     t0 = time.monotonic()
     try:
@@ -116,14 +118,15 @@ def flood(address: tuple[str, int], rate_pps: float, duration_s: float,
             due = int(now * rate_pps) + 1
             while sent < due:
                 try:
-                    sock.sendto(data[k], address)
+                    socks[sent % len(socks)].sendto(data[k], address)
                 except OSError:
                     pass  # ECONNREFUSED from an earlier datagram, or ENOBUFS
                 k = (k + 1) % len(data)
                 sent += 1
             time.sleep(0.001)
     finally:
-        sock.close()
+        for sock in socks:
+            sock.close()
     return sent
 
 
@@ -134,10 +137,11 @@ class Flood:
     """
 
     def __init__(self, address: tuple[str, int], rate_pps: float = 10_000.0,
-                 duration_s: float = 10.0, seed: int = 0):
+                 duration_s: float = 10.0, seed: int = 0, sources: int = 1):
         self.cmd = [sys.executable, "-m", "tests.flightsw.link.flood",
                     f"{address[0]}:{address[1]}", "--rate", str(rate_pps),
-                    "--duration", str(duration_s), "--seed", str(seed)]
+                    "--duration", str(duration_s), "--seed", str(seed),
+                    "--sources", str(sources)]
         self.duration_s = duration_s
         self.proc: subprocess.Popen | None = None
         self.sent = 0
@@ -166,9 +170,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=10_000.0, help="datagrams per second")
     ap.add_argument("--duration", type=float, default=10.0, help="seconds")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--sources", type=int, default=1, help="source sockets (addresses)")
     a = ap.parse_args(argv)
     host, _, port = a.address.rpartition(":")
-    print(flood((host, int(port)), a.rate, a.duration, seed=a.seed))
+    print(flood((host, int(port)), a.rate, a.duration, seed=a.seed, sources=a.sources))
     return 0
 
 
