@@ -716,7 +716,7 @@ def test_simulator_dying_mid_flight_ends_the_flight(tmp_path):
 
 @SLOW
 def test_simulator_that_does_not_start_is_one_line(tmp_path, capsys, monkeypatch):
-    def spawn(a):
+    def spawn(a, *rest):
         return subprocess.Popen([PY, "-c", "import sys; print('sim: no tables', "
                                  "file=sys.stderr); sys.exit(2)"], stdout=subprocess.PIPE,
                                 text=True)
