@@ -422,3 +422,28 @@ def test_gcs_tools_signs_as_the_vehicle_expects(rig, keyfile):
         stop.set()
         th.join(2.0)
     assert stats(rig)["rx_bad_signature"] >= 1
+
+
+def test_the_runner_reads_the_wall_clock_once_for_the_signing_epoch(keyfile):
+    from flightsw.link.runner import LinkRunner
+
+    class Hal:
+        lockstep = True
+
+        def time_s(self):
+            return 123.0  # HAL time at start: not the wall clock
+
+    cfg = dataclasses.replace(check_link_arguments(SimpleNamespace(link_port=0, gcs=None),
+                                                   signing_key=str(keyfile)),
+                              bind_host="127.0.0.1", endpoints=())
+    before = time.time()
+    r = LinkRunner(SimpleNamespace(attach_link=lambda sysid: Vehicle()), Hal(), cfg)
+    after = time.time()
+    try:
+        sg = r.service.signer
+        assert sg is not None and sg.t0 == 123.0
+        assert timestamp_of(before) <= sg.timestamp <= timestamp_of(after)
+        sg.clock(123.0 + 2.5)  # 2.5 s of HAL time later: 2.5 s more
+        assert timestamp_of(before + 2.5) <= sg.timestamp <= timestamp_of(after + 2.5)
+    finally:
+        r.close()
