@@ -69,6 +69,19 @@ def summarise(log: FlightLog) -> dict[str, Any]:
         idx = np.concatenate(([0], change)) if n else change
         out["modes"] = [[_finite(t[i]), log.mode_name(int(mode[i]))] for i in idx]
         out["final_mode"] = log.mode_name(int(mode[-1])) if n else None
+    if "failsafe_flags" in names:
+        # every failsafe transition: [t, the sources in force from then on]
+        from flightsw.failsafe import source_names
+
+        ff = r["failsafe_flags"].astype(int)
+        change = np.flatnonzero(np.diff(ff) != 0) + 1
+        idx = np.concatenate(([0], change)) if n and ff[0] else change
+        out["failsafe"] = [[_finite(t[i]), source_names(int(ff[i]))] for i in idx]
+    if "stuck" in names and n:
+        from src_common.state import ACT_NAMES
+
+        m = int(np.bitwise_or.reduce(r["stuck"].astype(int)))
+        out["stuck_surfaces"] = [a for i, a in enumerate(ACT_NAMES) if m >> i & 1]
     if "armed" in names:
         out["armed_records"] = int(np.count_nonzero(r["armed"]))
     if "nav_age_s" in names:
@@ -138,6 +151,8 @@ def _print_human(s: dict[str, Any]) -> None:
     for k in keys:
         if k in s:
             print(f"{k:24s} {s[k]}")
+    for t, src in s.get("failsafe", []):
+        print(f"failsafe at {t:.2f} s: {', '.join(src) or 'none in force'}")
     if s.get("modes") is not None:
         print("modes:")
         for t, m in s["modes"]:

@@ -311,9 +311,15 @@ def test_a_ground_station_session(sitl):
     assert summary["executive"]["slips"] == 0
     assert math.isfinite(summary["max_alt_error_m"])
     # the link loss in the flight log: mission -> hold on the tick it was set
-    r = read_log(out).records
+    log = read_log(out)
+    r = log.records
     flagged = np.nonzero(r["failsafe_flags"] & 1)[0]
     assert flagged.size and np.all(np.diff(flagged) == 1)  # one episode
     k = flagged[0]
     assert r["mode"][k - 1] == 1 and r["mode"][k] == 2 and r["failsafe"][k] == 1
     assert r["failsafe"][flagged[-1] + 1] == 0
+    # and `flightsw log` lists the two transitions
+    from flightsw.flightlog.cli import summarise
+
+    fs = summarise(log)["failsafe"]
+    assert fs == [[r["t"][k], ["link_lost"]], [r["t"][flagged[-1] + 1], []]]
