@@ -130,6 +130,15 @@ health:
   max_unmet_fraction: 0.2
   history: 64                   # events kept for the log and telemetry
 
+# ---------------------------------------------------------------- stuck_surfaces
+# flightsw/vehicle.py: surfaces known to be stuck before the flight (a failed
+# servo the aircraft is cleared to fly with), flown around from the start as
+# the control chain flies around one it detects in flight
+# (docs/allocation_guidance.md). A ground station declares or clears one in
+# flight (docs/link.md). Example: [{surface: elevon_left, position_deg: 1.5}]
+stuck_surfaces:
+  declared: []
+
 # -------------------------------------------------------------- ground_commands
 # flightsw/vehicle_port.py, docs/link.md: what the ground link's requests do.
 ground_commands:

@@ -68,6 +68,39 @@ from flightsw.record import RecordRing, new_record
 from src_common.config import Section
 from src_common.state import N_NAV, NAV_ACT, NAV_ALT, NAV_MACH, NAV_T, NAV_VT, NAV_X
 
+#: the surfaces that can be stuck (actuator order; not the throttle)
+STUCK_SURFACES = ("rudder", "elevon_left", "elevon_right", "flap")
+
+
+def parse_declared_stuck(data: dict, path: str | Path = "<dict>") -> tuple[tuple[str, float], ...]:
+    """``stuck_surfaces.declared`` of a vehicle config: ``((surface, position_rad), ...)``."""
+    from src_common.config import ConfigError
+
+    sec = Section(data, path).section("stuck_surfaces")
+    sec.only(("declared",))
+    items = sec.data.get("declared")
+    key = sec._key("declared")
+    if not isinstance(items, list):
+        raise ConfigError(path, key, f"expected a list of {{surface, position_deg}}, got "
+                                     f"{items!r}")
+    out = []
+    for i, it in enumerate(items):
+        k = f"{key}[{i}]"
+        if not isinstance(it, dict) or set(it) != {"surface", "position_deg"}:
+            raise ConfigError(path, k, f"expected {{surface: NAME, position_deg: X}}, got {it!r}")
+        if it["surface"] not in STUCK_SURFACES:
+            raise ConfigError(path, f"{k}.surface", f"expected one of {STUCK_SURFACES}, got "
+                                                    f"{it['surface']!r}")
+        if any(s == it["surface"] for s, _ in out):
+            raise ConfigError(path, f"{k}.surface", f"{it['surface']} declared twice")
+        v = it["position_deg"]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                or abs(v) > 90.0:
+            raise ConfigError(path, f"{k}.position_deg", f"expected degrees within +-90, "
+                                                         f"got {v!r}")
+        out.append((it["surface"], float(v) * math.pi / 180.0))
+    return tuple(out)
+
 
 def load_executive_rate() -> float:
     """The executive's base rate (Hz): the control chain runs at it."""
@@ -154,6 +187,17 @@ class FlightApp:
         self._trim_ff = trim_feedforward_for(self.arch)
         self.chain = ControlChain(self.af, self.sched, self.mission, self._trim_ff)
         self._guide_ff = self.chain.guidance.ff  # guidance's feed-forward, updated in place
+        from flightsw.commander import default_vehicle_config
+        from src_common.config import load_yaml
+
+        vpath = default_vehicle_config()
+        for surface, pos in parse_declared_stuck(load_yaml(vpath), vpath):
+            try:
+                self.chain.declare_stuck(surface, pos, 0.0)
+            except ValueError as e:  # an architecture that cannot fly around it
+                from src_common.config import ConfigError
+
+                raise ConfigError(vpath, "stuck_surfaces.declared", str(e)) from None
         if spec.resolve:
             self.chain.enable_resolver(lockstep=bool(hal.lockstep))
         self.force_output = self.arch == "thesis-force"

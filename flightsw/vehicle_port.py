@@ -296,6 +296,15 @@ class VehicleLinkPort:
             return _ACC, ""
         if kind == "set_param":
             return app.params.set(t, str(a["name"]), float(a["value"]))
+        if kind == "declare_stuck":
+            pos = a.get("position_rad")
+            surf = a["surface"] if isinstance(a["surface"], str) else int(a["surface"])
+            app.chain.declare_stuck(surf, None if pos is None else float(pos), t)
+            return _ACC, ""
+        if kind == "clear_stuck":
+            surf = a["surface"] if isinstance(a["surface"], str) else int(a["surface"])
+            app.chain.clear_stuck(surf, t)
+            return _ACC, ""
         return _UNS, f"unsupported request {kind!r}"
 
     def _change_target(self, t: float, kind: str, a: dict) -> tuple[int, str]:
@@ -370,7 +379,12 @@ def _smoothing_dict(m) -> dict:
 _KINDS = {"arm": (), "disarm": (), "set_mode": ("mode",), "change_altitude": ("altitude_m",),
           "change_speed": ("airspeed_m_s",), "mission_start": (),
           "set_mission_current": ("leg",), "load_mission": ("data",), "clear_mission": (),
-          "set_param": ("name", "value")}
+          "set_param": ("name", "value"), "declare_stuck": ("surface",),
+          "clear_stuck": ("surface",)}
+
+
+#: the surfaces a ground station may declare stuck (actuator order; not the throttle)
+_SURFACES = ("rudder", "elevon_left", "elevon_right", "flap")
 
 
 def _check_args(kind: str, a: dict) -> str:
@@ -380,6 +394,15 @@ def _check_args(kind: str, a: dict) -> str:
     for k in _KINDS[kind]:
         if k not in a:
             return f"missing argument {k!r}"
+    if "surface" in a and a["surface"] not in _SURFACES and a["surface"] not in range(4):
+        return f"surface must be one of {', '.join(_SURFACES)} (or 0..3), got {a['surface']!r}"
+    if a.get("position_rad") is not None:
+        try:
+            v = float(a["position_rad"])
+        except (TypeError, ValueError):
+            return f"position_rad must be a number, got {a['position_rad']!r}"
+        if not math.isfinite(v):
+            return f"position_rad must be finite, got {v}"
     for k in ("altitude_m", "airspeed_m_s", "value"):
         if k in a:
             try:

@@ -295,3 +295,45 @@ def test_a_hold_entered_outside_the_envelopes_margins_is_flown_back_inside_them(
     app._hold_alt, app._climb_rate = top + 50.0, 1.0
     app._enter_hold(0.0, nav)
     assert calls[-1]["altitude_m"] == top + 50.0 and calls[-1]["climb_rate_m_s"] == 1.0
+
+
+def test_a_surface_declared_stuck_by_the_ground_is_flown_around_and_reported():
+    from flightsw.failsafe import SURFACE_STUCK
+
+    app, exe, hal, sim = _vehicle(mission_s=30.0)
+    port = app.attach_link()
+    assert app.engage().accepted
+    exe.run(duration_s=1.0)
+    bad = port.submit("declare_stuck", surface="aileron")
+    assert bad.done and bad.result == 2 and "surface must be one of" in bad.reason
+    t = port.submit("declare_stuck", surface="elevon_left")  # where it is now
+    exe.run(duration_s=1.0)
+    assert t.done and t.result == 0, t.reason
+    assert app.chain.stuck_mask == 1 << 1
+    rec = app.latest
+    app.ring.latest(rec)
+    assert rec["stuck"] == 1 << 1 and rec["failsafe_flags"] & SURFACE_STUCK
+    assert rec["failsafe"] == 0 and app.mode == Mode.MISSION  # action none: flies on
+    _, texts = port.events_since(0)
+    assert any("failsafe surface_stuck set (elevon_left)" in text for _, text in texts)
+    t = port.submit("clear_stuck", surface="elevon_left")
+    exe.run(duration_s=0.5)
+    assert t.done and t.result == 0 and app.chain.stuck_mask == 0
+    assert not app.failsafe.active & SURFACE_STUCK
+
+
+def test_declared_stuck_surfaces_config_errors_name_the_key():
+    from flightsw.vehicle import parse_declared_stuck
+    from src_common.config import ConfigError
+
+    ok = {"stuck_surfaces": {"declared": [{"surface": "flap", "position_deg": 10.0}]}}
+    assert parse_declared_stuck(ok, "v.yaml") == (("flap", pytest.approx(10 * DEG)),)
+    for declared, key in (
+            ([{"surface": "aileron", "position_deg": 0.0}], "declared[0].surface"),
+            ([{"surface": "flap", "position_deg": "x"}], "declared[0].position_deg"),
+            ([{"surface": "flap", "position_deg": 1.0}, {"surface": "flap",
+                                                          "position_deg": 2.0}],
+             "declared[1].surface"),
+            ("flap", "stuck_surfaces.declared")):
+        with pytest.raises(ConfigError, match=key.replace("[", r"\[").replace("]", r"\]")):
+            parse_declared_stuck({"stuck_surfaces": {"declared": declared}}, "v.yaml")
