@@ -150,7 +150,7 @@ def run(rate: float, duration: float, hz: float, quiet: float, signed: bool,
     svc.close()
     gcs.close()
     keys = ("rx_datagrams", "rx_bytes", "rx_msgs", "rx_frames", "rx_bad_crc", "rx_truncated",
-            "rx_junk_bytes", "rx_unknown_msgid", "rx_unknown_bytes", "rx_limited_polls",
+            "rx_junk_bytes", "rx_unknown_msgid", "rx_limited_polls",
             "rx_frame_budget_cuts", "rx_unsigned", "rx_unsigned_allowed", "rx_bad_signature",
             "rx_replayed", "rx_old_timestamp", "rx_spoofed_sysid", "rx_rate_limited",
             "rx_msg_budget_drops", "cmd_commands",

@@ -40,16 +40,16 @@ _RECV_BUF = 65536
 
 #: the counters :attr:`UdpTransport.stats` holds (all cumulative). Every byte
 #: received is in exactly one of rx_frame_bytes (CRC-valid frames, accepted or
-#: not), rx_unknown_bytes (frames of an unknown id skipped whole) and
-#: rx_junk_bytes (everything else: gaps, bytes skipped after a frame that did
-#: not decode, cut-off tails, the rest of a datagram beyond the frame budget).
+#: not) and rx_junk_bytes (everything else: gaps, bytes skipped after a frame
+#: that did not check or has an unknown id, cut-off tails, the rest of a
+#: datagram beyond the frame budget).
 #: Every CRC-valid frame is one of rx_msgs (passed on), rx_unsigned,
 #: rx_bad_signature, rx_replayed, rx_old_timestamp (signing), rx_spoofed_sysid,
 #: rx_looped_back, rx_msg_budget_drops (beyond the poll's message budget in a
 #: datagram of many frames), rx_undecodable.
 STAT_KEYS = ("rx_datagrams", "rx_bytes", "rx_msgs", "rx_frames", "rx_frame_bytes",
              "rx_bad_crc", "rx_truncated", "rx_junk_bytes", "rx_unknown_msgid",
-             "rx_unknown_bytes", "rx_limited_polls", "rx_frame_budget_cuts", "rx_errors",
+             "rx_limited_polls", "rx_frame_budget_cuts", "rx_errors",
              "rx_empty_datagrams", "rx_unsigned", "rx_unsigned_allowed", "rx_bad_signature",
              "rx_replayed", "rx_old_timestamp", "rx_spoofed_sysid", "rx_looped_back",
              "rx_msg_budget_drops", "rx_undecodable", "rx_rate_limited", "tx_msgs",
@@ -321,16 +321,14 @@ class UdpTransport:
             checks += 1
             extra = _CRC_EXTRA.get(msgid)
             if extra is None:
-                # no CRC_EXTRA for an unknown id: the frame cannot be verified. Skip
-                # it whole only when a frame (or the datagram's end) follows it.
+                # no CRC_EXTRA for an unknown id: the frame cannot be verified, so
+                # its length cannot be trusted either. Skipping it whole when a
+                # marker or the datagram's end follows it (as this once did) let a
+                # junk header swallow the valid frames after it (hypothesis found
+                # one); its bytes are scanned like junk.
                 st["rx_unknown_msgid"] += 1
-                end = i + flen
-                if end == n or data[end] in _MARKERS:
-                    st["rx_unknown_bytes"] += flen
-                    i = end
-                else:
-                    st["rx_junk_bytes"] += 1
-                    i += 1
+                st["rx_junk_bytes"] += 1
+                i += 1
                 continue
             c = i + hlen + mlen
             if _crc16(extra, _crc16(data[i + 1:c], 0xFFFF)) != data[c] | data[c + 1] << 8:

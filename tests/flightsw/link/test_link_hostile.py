@@ -105,7 +105,7 @@ def _delta(t, before):
 
 def _accounted(d) -> None:
     """Every byte in exactly one class; every CRC-valid frame passed on or refused by name."""
-    assert d["rx_bytes"] == d["rx_frame_bytes"] + d["rx_unknown_bytes"] + d["rx_junk_bytes"]
+    assert d["rx_bytes"] == d["rx_frame_bytes"] + d["rx_junk_bytes"]
     refused = sum(d[k] for k in REJECT_KEYS) + d["rx_looped_back"] + d["rx_msg_budget_drops"]
     assert d["rx_frames"] == d["rx_msgs"] + refused + d["rx_undecodable"]
 
@@ -170,6 +170,24 @@ def test_junk_around_and_a_broken_frame_between_valid_ones(tr, fs, pre, post, fl
     d = _delta(tr, b)
     assert [bytes(m.get_msgbuf()) for m in got][-len(fs):] == fs
     assert d["rx_junk_bytes"] >= len(clean) + len(tail)
+    _accounted(d)
+
+
+def test_an_unknown_id_header_does_not_swallow_the_frames_after_it(tr):
+    # hypothesis' find: a junk MAVLink 1 header of an id the dialect does not know
+    # whose length reaches exactly to the datagram's end; skipped whole (as the
+    # transport once did) it took every valid frame after it along
+    enc = M.MAVLink(None, srcSystem=255, srcComponent=190)
+    fs = [M.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(enc),
+          M.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(enc)]
+    unknown = next(i for i in range(256) if i not in M.mavlink_map)
+    body = b"".join(fs)
+    junk = bytes([0xFE, len(body) - 2, 0, 255, 190, unknown])  # frame length: all of it
+    b = _snapshot(tr)
+    got = tr.parse_datagram(junk + body)
+    assert [bytes(m.get_msgbuf()) for m in got] == fs
+    d = _delta(tr, b)
+    assert d["rx_unknown_msgid"] == 1 and d["rx_junk_bytes"] == len(junk)
     _accounted(d)
 
 
@@ -283,6 +301,7 @@ def test_a_non_finite_parameter_is_denied_with_a_reason(rig, cmd, k, params, bad
 
 
 def test_reposition_nan_is_unset_and_infinity_nonsense(rig):
+    rig.v.set_state(alt=1000.0, airspeed=100.0, mode=1)  # armed, flying the mission
     out = rig.feed(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_REPOSITION, 0, -1, 0, 0, 0,
                                                   math.nan, math.nan, math.nan))
     assert [m.result for m in out if m.get_type() == "COMMAND_ACK"] == [M.MAV_RESULT_ACCEPTED]
