@@ -26,7 +26,7 @@ link:
   max_frames_per_datagram: 32
   # Messages passed on per poll (decoded and answered: the costly part). No
   # datagram is read once this is spent; the rest waits for the next poll.
-  max_msgs_per_poll: 16
+  max_msgs_per_poll: 8
   # Per source address (host and port): a station sending faster than this has
   # its datagrams dropped unread, so one flooding address neither costs parsing
   # nor crowds the others out of max_datagrams_per_poll. Ground stations send a
@@ -35,7 +35,7 @@ link:
     datagrams_per_s: 200.0
     burst: 100.0               # datagrams at once after a quiet spell
     max_sources: 64            # buckets kept (the one heard longest ago goes first)
-  max_peers: 16                # stations streamed to besides the endpoints
+  max_peers: 8                 # stations streamed to besides the endpoints (each costs every stream)
   # A request the vehicle has not completed after this long is answered FAILED.
   ticket_timeout_s: 1.0
   statustext_per_poll: 8       # events sent per poll at most (the rest wait)

@@ -98,13 +98,13 @@ class LinkConfig:
     #: frames checked per poll (valid or not) and messages passed on per poll
     #: (transport.UdpTransport's max_frames, max_msgs)
     max_frames_per_poll: int = 128
-    max_msgs_per_poll: int = 16
+    max_msgs_per_poll: int = 8
     #: frames checked per datagram (transport.UdpTransport's max_frames_datagram)
     max_frames_per_datagram: int = 32
     #: per source address (transport.RateLimit); None: no limit
     rate_limit: RateLimit | None = None
     #: stations streamed to besides the endpoints
-    max_peers: int = 16
+    max_peers: int = 8
     #: MAVLink 2 signing (``signing:``; off without a key)
     signing: SigningConfig = field(default_factory=signing_off)
 

@@ -147,9 +147,9 @@ class UdpTransport:
 
     def __init__(self, bind: Address, endpoints: list[Address], sysid: int, compid: int = 1,
                  max_datagrams: int = 64, max_bytes: int = 65536,
-                 peer_timeout_s: float = 10.0, max_frames: int = 128, max_msgs: int = 16,
+                 peer_timeout_s: float = 10.0, max_frames: int = 128, max_msgs: int = 8,
                  signer: signing.Signer | None = None, rate_limit: RateLimit | None = None,
-                 max_peers: int = 16, max_frames_datagram: int = 32):
+                 max_peers: int = 8, max_frames_datagram: int = 32):
         self.sysid = int(sysid)
         self.compid = int(compid)
         self.max_datagrams = int(max_datagrams)
@@ -242,14 +242,16 @@ class UdpTransport:
     def _admit(self, addr: Address, t: float) -> bool:
         """One token from ``addr``'s bucket at ``t``, if it has one."""
         rl = self.rate_limit
-        b = self._buckets.get(addr)
+        bk = self._buckets
+        b = bk.pop(addr, None)  # re-inserted last: the dict's order is least recent first
         if b is None:
-            if len(self._buckets) >= rl.max_sources:
-                del self._buckets[min(self._buckets, key=lambda a: self._buckets[a].t)]
-            b = self._buckets[addr] = _Bucket(rl.burst, t)
+            if len(bk) >= rl.max_sources:
+                del bk[next(iter(bk))]  # the source heard longest ago
+            b = _Bucket(rl.burst, t)
         else:
             b.tokens = min(rl.burst, b.tokens + (t - b.t) * rl.datagrams_per_s)
             b.t = t
+        bk[addr] = b
         if b.tokens < 1.0:
             return False
         b.tokens -= 1.0

@@ -516,7 +516,7 @@ def test_the_peer_table_is_bounded():
         for s in socks:
             s.sendto(hb, ("127.0.0.1", r.svc.address[1]))
         time.sleep(0.05)
-        r.svc.poll(0.0)  # stops at max_msgs_per_poll (16) heartbeats
+        r.svc.poll(0.0)  # stops at max_msgs_per_poll (8) heartbeats
         r.svc.poll(0.02)
         assert len(tr.peers) == tr.max_peers and tr.stats["peers_refused"] == 4
         for s in socks:
