@@ -30,12 +30,37 @@ def _cfg():
     return Section(load_yaml(p), p)
 
 
-def _sitl_flight(tmp_path, name):
+def _sitl_flight(tmp_path, name, link=("--link-port", "0")):
     out = tmp_path / name
     rc = main(["--duration", str(DURATION), "--turbulence", "light", "--seed", str(SEED),
-               "--out", str(out), "--no-plots", "--link-port", "0"])
+               "--out", str(out), "--no-plots", *link])
     assert rc == 0
     return read_log(out).records, json.loads((out / "summary.json").read_text())
+
+
+def _flooded_signed_flight(tmp_path):
+    """The same flight with MAVLink signing on and its link flooded for the whole
+    of it: 10 000 hostile datagrams a second (random bytes, truncated and corrupted
+    frames, spoofed system ids, unsigned and wrongly signed commands with nonsense
+    fields: tests/flightsw/link/flood.py) from a child process."""
+    import os
+    import socket
+
+    from tests.flightsw.link.flood import Flood
+
+    key = tmp_path / "key.hex"
+    key.write_text(os.urandom(32).hex())
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    with Flood(("127.0.0.1", port), rate_pps=10_000, duration_s=120.0) as f:
+        rec, summary = _sitl_flight(tmp_path, "b", ("--link-port", str(port),
+                                                    "--signing-key", str(key)))
+        flooding = f.proc.poll() is None  # still flooding when the flight ended
+        f.proc.kill()
+    assert flooding
+    return rec, summary
 
 
 def _inproc_flight(tmp_path):
@@ -59,10 +84,16 @@ FIELDS = ("nav", "x_ref", "u_cmd", "u_out", "unmet", "mode")
 
 def test_sitl_flight_repeats_bit_for_bit_and_matches_in_process(tmp_path):
     a, summary = _sitl_flight(tmp_path, "a")
-    b, _ = _sitl_flight(tmp_path, "b")
-    assert summary["failsafe_during_flight"] is False
-    assert summary["executive"]["slips"] == 0
-    assert summary["final_mode"] == "mission"
+    # the second flight flooded with hostile MAVLink, signing on: nothing of it
+    # is flown, no tick is missed, everything is counted
+    b, sb = _flooded_signed_flight(tmp_path)
+    for sm in (summary, sb):
+        assert sm["failsafe_during_flight"] is False
+        assert sm["executive"]["slips"] == 0
+        assert sm["final_mode"] == "mission"
+    lk = sb["link"]
+    assert lk["rx_datagrams"] > 100 and lk["rx_unsigned"] > 0 and lk["rx_bad_signature"] > 0
+    assert lk["cmd_commands"] == 0 and b.size == a.size  # no command got through
     assert a.size == round(DURATION * 100)  # every control tick of the flight is in the log
     for k in FIELDS:
         assert np.array_equal(a[k], b[k]), k
