@@ -70,7 +70,9 @@ RECORD_FIELDS: tuple[tuple[str, str, tuple[int, ...], object, tuple[str, ...] | 
     ("failsafe", "u1", (), "enum", None),
     # surfaces the allocator flies around as stuck (bit i: actuator i)
     ("stuck", "u1", (), "bitmask", None),
-    ("_pad", "u1", (5,), "", None),  # to 536 bytes; always zero
+    # the pre-arm checks pass (armed: true; judged by the 1 Hz health task)
+    ("prearm_ok", "u1", (), "bool", None),
+    ("_pad", "u1", (4,), "", None),  # to 536 bytes; always zero
 )
 
 RECORD_DTYPE = np.dtype([(n, t, s) if s else (n, t) for n, t, s, _, _ in RECORD_FIELDS])

@@ -211,6 +211,9 @@ class FlightApp:
         self._fs_timeout = self.failsafe.cfg.link_timeout_s
         self._link_watch = None  # heartbeat_age(t) of the ground link, once watched
         self._fs_nav_action = None  # the nav gate's action the nav_lost source was given
+        #: the pre-arm checks pass, as the health task last judged them (telemetry's
+        #: SYS_STATUS PREARM_CHECK bit: a ground station's "ready to arm")
+        self.prearm_ok = False
         self.prearm_cfg = load_prearm_config()
         self.gate = NavGate()
         self.health = HealthMonitor()
@@ -258,6 +261,7 @@ class FlightApp:
         self._tick = 0
         self._exe = None
         self.latest = new_record(self.ring.dtype)  # telemetry's copy of the newest record
+        self._prearm_rec = new_record(self.ring.dtype)  # the health task's copy
         self.log_task = None
         if log_dir is not None:
             from flightsw.commander import MODE_NAMES
@@ -717,6 +721,7 @@ class FlightApp:
         r["failsafe_flags"] = self.failsafe.active
         r["failsafe"] = self._fs_level
         r["stuck"] = self.chain_stuck_mask()
+        r["prearm_ok"] = self._status.armed or self.prearm_ok
         exe = self._exe
         if exe is not None:
             r["slips"] = exe.slips
@@ -744,6 +749,27 @@ class FlightApp:
         exe = self._exe
         if exe is not None and not exe.chain_ok and self.commander.pending:
             self._status = self.commander.tick(t)
+        self.prearm_ok = self._prearm_ok_now()
+
+    def _prearm_ok_now(self) -> bool:
+        """The pre-arm checks on the newest published record (a consistent
+        snapshot: this may run on the health thread; the HAL is not read)."""
+        from flightsw.navgate import NavStatus
+
+        if self._status.armed:
+            return True
+        rec = self._prearm_rec
+        if self.ring.latest(rec) == 0:
+            return False
+        hal = self.hal
+        st = int(rec["nav_status"])
+        return run_prearm(self.prearm_cfg, nav=rec["nav"],
+                          nav_valid=st in (NavStatus.OK, NavStatus.OUT_OF_ENVELOPE),
+                          nav_age_s=float(rec["nav_age_s"]), schedule=self.sched,
+                          outputs_present=True, outputs_faulted=hal.faulted,
+                          fault_reason=hal.failsafe_reason if hal.faulted else "",
+                          output_errors=hal.output_errors,
+                          mission=self.mission if self.mission_loaded else None).ok
 
     def bind(self, exe) -> None:
         if abs(exe.period - self.dt) > 1e-12:

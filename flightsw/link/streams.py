@@ -61,7 +61,8 @@ SYS_STATUS_GROUPS = (
      | H.OVERRUNS),
     (M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS, H.CHAIN_FAULT | H.ALLOC_UNMET),
 )
-_PRESENT = _NAV_BITS | M.MAV_SYS_STATUS_AHRS | _CTRL_BITS | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+_PRESENT = (_NAV_BITS | M.MAV_SYS_STATUS_AHRS | _CTRL_BITS | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+            | M.MAV_SYS_STATUS_PREARM_CHECK)
 
 FIRMWARE_VERSION_TYPE_DEV = 0
 
@@ -296,9 +297,13 @@ class Streams:
         for bits, flags in SYS_STATUS_GROUPS:
             if hw & flags:
                 healthy &= ~bits
-        enabled = _NAV_BITS | M.MAV_SYS_STATUS_AHRS
+        enabled = _NAV_BITS | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_PREARM_CHECK
         if bool(r["armed"]):
             enabled |= _CTRL_BITS | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        # PREARM_CHECK healthy: the vehicle's pre-arm checks pass (PX4's meaning;
+        # MAVSDK's health.is_armable and health_all_ok read it)
+        if not bool(r["prearm_ok"]):
+            healthy &= ~M.MAV_SYS_STATUS_PREARM_CHECK
         drop, errors = (0, 0)
         if self.ctx.link_quality is not None:
             drop, errors = self.ctx.link_quality()

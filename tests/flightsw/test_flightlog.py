@@ -424,7 +424,7 @@ def test_cli_csv_has_named_columns(tmp_path, capsys):
     assert "nav.alpha" in header and "x_ref.Ze" in header and "unmet.M" in header
     assert "u_out.throttle" in header and "u_cmd.elevon_left" in header
     assert "_pad" not in ",".join(header)
-    assert len(header) == 17 + 26 + 12 + 5 + 5 + 5 + 6  # 17 scalars, 6 arrays
+    assert len(header) == 18 + 26 + 12 + 5 + 5 + 5 + 6  # 18 scalars, 6 arrays
     table = np.loadtxt(out, delimiter=",", skiprows=1)
     assert table.shape == (297, len(header))
     np.testing.assert_allclose(table[:, header.index("nav.alpha")], r["nav"][:, S.NAV_ALPHA],

@@ -27,7 +27,7 @@ BRIEF = {
     "u_cmd": ("f8", (5,)), "u_out": ("f8", (5,)), "unmet": ("f8", (6,)),
     "saturated": ("u1", ()), "health": ("u4", ()), "slips": ("u4", ()),
     "overruns": ("u4", ()), "events": ("u4", ()), "failsafe_flags": ("u2", ()),
-    "failsafe": ("u1", ()), "stuck": ("u1", ()),
+    "failsafe": ("u1", ()), "stuck": ("u1", ()), "prearm_ok": ("u1", ()),
 }
 
 
@@ -59,8 +59,8 @@ def test_fields_types_and_packed_layout():
         sub = RECORD_DTYPE.fields[name][0]
         assert sub.base == np.dtype("<" + kind if kind != "u1" else kind), name
         assert sub.shape == shape, name
-    # hand count: 63 eight-byte values, 4 four-byte, 2 two-byte, 7 one-byte, 5 pad
-    assert RECORD_DTYPE.itemsize == 63 * 8 + 4 * 4 + 2 * 2 + 7 + 5 == 536
+    # hand count: 63 eight-byte values, 4 four-byte, 2 two-byte, 8 one-byte, 4 pad
+    assert RECORD_DTYPE.itemsize == 63 * 8 + 4 * 4 + 2 * 2 + 8 + 4 == 536
     off = {n: RECORD_DTYPE.fields[n][1] for n in RECORD_DTYPE.names}
     assert off["tick"] == 0 and off["nav"] == 24 and off["x_ref"] == 24 + 27 * 8
     assert off["u_trim"] == 416 and off["unmet"] == 456

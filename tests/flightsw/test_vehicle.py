@@ -107,6 +107,23 @@ def test_terminate_puts_the_termination_set_on_the_outputs():
     assert app.mode == Mode.TERMINATE and np.array_equal(hal.outputs, want)
 
 
+def test_prearm_verdict_in_the_record_for_telemetry():
+    app, exe, hal, sim = _vehicle()
+    assert not app.prearm_ok  # nothing judged yet
+    # standby (outputs at failsafe): the health task judges the checks at 1 Hz,
+    # its first run three ticks in
+    exe.run(duration_s=0.1)
+    assert app.mode == Mode.STANDBY and app.prearm_ok and app.prearm().ok
+    rec = app.latest
+    app.ring.latest(rec)
+    assert rec["prearm_ok"] == 1
+    # unpowered, the pitch-unstable airframe leaves the envelope within a
+    # second: the next judgement says so
+    exe.run(duration_s=1.0)
+    assert not app.prearm().ok and not app.prearm_ok
+    assert app.engage().accepted is False
+
+
 def test_arming_refused_with_the_failed_check_named():
     app, exe, hal, sim = _vehicle()
     # the HAL's nav says Mach 2: outside the tables' envelope (0.08 to 0.7)

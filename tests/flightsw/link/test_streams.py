@@ -172,6 +172,21 @@ def test_landed_state_and_health():
     assert nv.name == "HEALTH" and nv.value == word
 
 
+def test_sys_status_prearm_check_follows_the_vehicles_prearm_verdict():
+    """MAV_SYS_STATUS_PREARM_CHECK: present and enabled; healthy when the
+    pre-arm checks pass (what MAVSDK's health.is_armable reads)."""
+    s = _streams()
+    r = _rec(armed=False, mode=Mode.STANDBY)
+    for ok in (False, True):
+        r["prearm_ok"] = ok
+        s.update(r, 0.0)
+        ss = _wire(s.build(MSG_ID["SYS_STATUS"]))
+        bit = M.MAV_SYS_STATUS_PREARM_CHECK
+        assert ss.onboard_control_sensors_present & bit
+        assert ss.onboard_control_sensors_enabled & bit
+        assert bool(ss.onboard_control_sensors_health & bit) is ok
+
+
 def test_schedule_rates_and_set_interval():
     s = _streams()
     s.update(_rec(), 0.0)
