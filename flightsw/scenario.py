@@ -173,7 +173,10 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
     from the surface feedback (:mod:`flightsw.control.stuck`). The metrics
     get a ``stuck`` entry: the surface, when it stuck and where, when the
     flight software detected it, and the metrics of the leg it stuck in
-    (:func:`leg_metrics`). ``stop_at_leg_end`` ends the flight with that leg.
+    (:func:`leg_metrics`); ``lost_control`` when the bank left its reference by
+    more than the mission's bank limit, ``leg_completed`` when the leg (or the
+    flight, if shorter) was flown to its end, neither departed nor out of
+    control. ``stop_at_leg_end`` ends the flight with that leg.
     """
     from flightsw.executive import Executive, load_executive_config
     from flightsw.hal.config import load_sitl_config
@@ -278,6 +281,10 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
         t_det = chain.stuck_t if chain.stuck_mask & (1 << i) else math.nan
         t0 = stuck_info["at_s"]
         t1 = min(stuck_info["leg_end_s"], float(n * scn.dt))
+        lm = leg_metrics(af, log, t0, t1, scn.dt)
+        # in the air but not under control: banked off the reference by more than
+        # the mission's bank limit
+        lost = bool(lm and lm["max_bank_error_deg"] > app.mission.limits.max_bank_rad / DEG)
         stuck_info.update({
             "position_deg": float(pos / DEG),
             "detected": bool(chain.stuck_mask & (1 << i)),
@@ -285,11 +292,12 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
             "detection_delay_s": float(t_det - t0),
             "reason": chain.stuck_reason,
             "departed": metrics["departed"],
-            # flown to the end of the leg (or of the flight, if that is earlier)
-            "leg_completed": bool(not metrics["departed"]
+            "lost_control": lost,
+            # flown to the end of the leg (or of the flight, if that is earlier), under control
+            "leg_completed": bool(not metrics["departed"] and not lost
                                   and n * scn.dt >= min(stuck_info["leg_end_s"], T)
                                   - 0.5 * scn.dt),
-            "leg_metrics": leg_metrics(af, log, t0, t1, scn.dt),
+            "leg_metrics": lm,
         })
         metrics["stuck"] = stuck_info
     metrics.update({"scenario": scn.name, "arch": arch, "actuators": actuators,
