@@ -101,7 +101,7 @@ def table(rows: list[dict]) -> str:
            "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         h, st = r["healthy"], r["stuck"]
-        lm = st.get("leg_metrics", {})
+        lm = st.get("leg_metrics", {}) if not st["departed"] else {}  # diverged: no figures
         det = (f"{st['detection_delay_s']:.2f} s" if st["detected"] else "not detected")
         done = ("yes" if st["leg_completed"] else
                 "**departed**" if st["departed"] else
