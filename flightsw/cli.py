@@ -126,6 +126,17 @@ def scenario_main(argv: list[str]) -> int:
     if a.stuck is not None and a.arch != "lq-alloc":
         ap.error(f"--stuck: only lq-alloc re-allocates around a stuck surface, not {a.arch}")
     scn = load_scenario(a.name)
+    if a.stuck is not None:
+        from flightsw.guidance import load_mission
+        from flightsw.scenario import default_stuck_time
+
+        t_stick = a.stuck[1]
+        if t_stick is None:
+            t_stick = default_stuck_time(load_mission(scn.mission))
+        flown = scn.duration_s if a.duration is None else a.duration
+        if t_stick >= flown:
+            ap.error(f"--stuck {a.stuck[0]}@{t_stick:g}: at or after the flight's end "
+                     f"({flown:g} s)")
     res = fly(scn, arch=a.arch, actuators=a.actuators, turbulence=a.turbulence, seed=a.seed,
               duration_s=a.duration, resolve=a.resolve, turbulence_start=a.turbulence_start,
               stuck=a.stuck)

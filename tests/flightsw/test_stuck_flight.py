@@ -69,6 +69,7 @@ def test_each_surface_stuck_at_the_turn_start_no_departure(short_turn, surface):
     (["--stuck", "aileron"], "unknown surface 'aileron'"),
     (["--stuck", "rudder@-3"], "bad time '-3'"),
     (["--stuck", "rudder", "--arch", "thesis-pinv"], "only lq-alloc"),
+    (["--stuck", "rudder@400"], "after the flight's end (340 s)"),
 ])
 def test_scenario_stuck_bad_values_one_line(capsys, argv, word):
     with pytest.raises(SystemExit) as e:
