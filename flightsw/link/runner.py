@@ -128,6 +128,11 @@ class LinkRunner:
 
     def task(self, t: float) -> None:
         if self.inline:
+            signer = self.service.signer
+            if signer is not None:
+                # lockstep: the signing clock follows the stations' (wall) clock,
+                # not simulated time (Signer.rebase says why)
+                signer.rebase(t, time.time())
             self.service.poll(t)
             return
         th = self._thread

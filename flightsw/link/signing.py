@@ -211,6 +211,14 @@ class Signer:
         if ts > self.timestamp:
             self.timestamp = min(ts, _TS_MAX)
 
+    def rebase(self, t: float, unix_s: float) -> None:
+        """From now on HAL time ``t`` is wall-clock ``unix_s`` (the glue's, in
+        lockstep: simulated time runs faster than the stations' clocks, and a
+        clock that runs ahead of theirs soon refuses every new station as more
+        than ``new_stream_window_s`` old). Our timestamp still never goes back."""
+        self.t0 = float(t)
+        self._base = timestamp_of(float(unix_s))
+
     def attach(self, mav: M.MAVLink) -> None:
         """Make pymavlink's encoder ``mav`` sign every frame it packs with our key,
         link id and timestamp (:meth:`before_pack` keeps the timestamp ours)."""

@@ -447,3 +447,20 @@ def test_the_runner_reads_the_wall_clock_once_for_the_signing_epoch(keyfile):
         assert timestamp_of(before + 2.5) <= sg.timestamp <= timestamp_of(after + 2.5)
     finally:
         r.close()
+
+
+def test_rebase_follows_the_wall_clock_and_never_goes_back(keyfile):
+    """Lockstep: the glue re-bases the signing clock on the wall clock, so a
+    station that connects late is not refused as a stream too old."""
+    from flightsw.link.signing import Signer
+
+    cfg = check_link_arguments(SimpleNamespace(link_port=0, gcs=None),
+                               signing_key=str(keyfile)).signing
+    s = Signer(cfg, t0=0.0, epoch_unix_s=SIGNING_EPOCH_UNIX_S + 1000.0)
+    s.clock(80.0)  # 80 s of simulated time
+    assert s.timestamp == timestamp_of(SIGNING_EPOCH_UNIX_S + 1080.0)
+    s.rebase(80.0, SIGNING_EPOCH_UNIX_S + 1010.0)  # only 10 s of wall time went by
+    s.clock(81.0)
+    assert s.timestamp == timestamp_of(SIGNING_EPOCH_UNIX_S + 1080.0)  # never back
+    s.clock(200.0)
+    assert s.timestamp == timestamp_of(SIGNING_EPOCH_UNIX_S + 1130.0)
