@@ -185,7 +185,11 @@ class FlightApp:
         self.sched = schedule
         self.mission = load_mission(spec.mission)
         self._trim_ff = trim_feedforward_for(self.arch)
-        self.chain = ControlChain(self.af, self.sched, self.mission, self._trim_ff)
+        # the stuck-surface detector needs measured surface positions: off on a
+        # binding whose nav echoes the commands (as configured elsewhere)
+        self.chain = ControlChain(self.af, self.sched, self.mission, self._trim_ff,
+                                  detect_stuck=None if getattr(hal, "surface_feedback", True)
+                                  else False)
         self._guide_ff = self.chain.guidance.ff  # guidance's feed-forward, updated in place
         from flightsw.commander import default_vehicle_config
         from src_common.config import load_yaml

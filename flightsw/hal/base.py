@@ -76,6 +76,10 @@ class Hal(ABC):
     """
 
     lockstep: bool = False
+    #: the nav vector's actuator part measures the surfaces (a simulator, a servo
+    #: with position feedback); False: it echoes the commands (the stuck-surface
+    #: detector then has nothing to go on and stays off)
+    surface_feedback: bool = True
 
     def __init__(self, limits: OutputLimits | None = None, nav_timeout_s: float = 0.1,
                  lockstep: bool = False):

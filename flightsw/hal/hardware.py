@@ -404,6 +404,9 @@ class HardwareHal(Hal):
         Monotonic clock and sleep (injectable).
     """
 
+    # the INS does not see the surfaces: nav[NAV_ACT] is what was commanded
+    surface_feedback = False
+
     def __init__(self, config: HardwareConfig | None = None, *, bus: Any = None,
                  nav_source: ByteSource | None = None, pwm_root: str | Path | None = None,
                  clock: Callable[[], float] = time.monotonic,

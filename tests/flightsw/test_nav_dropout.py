@@ -147,6 +147,9 @@ def _fly_hardware(tmp_path, action: str):
 @pytest.mark.parametrize("action", ["terminate", "hold_trim"])
 def test_silent_ins_on_the_hardware_binding(tmp_path, action):
     app, hal, t, out, mode, status = _fly_hardware(tmp_path, action)
+    # the INS echoes the commands as surface positions: no stuck-surface detector
+    assert not hal.surface_feedback and app.chain.detector is None
+    assert app.chain.stuck_mask == 0
     cfg = app.gate.cfg
     lim = 20 * DEG
     before = t < SILENT_AT - 1e-9

@@ -318,6 +318,7 @@ def test_a_surface_declared_stuck_by_the_ground_is_flown_around_and_reported():
     from flightsw.failsafe import SURFACE_STUCK
 
     app, exe, hal, sim = _vehicle(mission_s=30.0)
+    assert app.chain.detector is not None  # the simulator measures the surfaces
     port = app.attach_link()
     assert app.engage().accepted
     exe.run(duration_s=1.0)
