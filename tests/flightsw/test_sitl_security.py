@@ -120,7 +120,12 @@ def test_signed_station_commands_the_vehicle_unsigned_and_wrong_key_do_not(tmp_p
             assert s.wait("COMMAND_ACK", 2.0) is None
             assert s.wait("PARAM_VALUE", 1.0, lambda m: m.param_id == "NAV_TIMEOUT_S") is None
             assert s.wait("MISSION_REQUEST_INT", 1.0) is None
-        # the signed station: answered, its parameter write taken
+        # the signed station: answered, its parameter write taken. First read
+        # what queued while it was not listening: lockstep streams at 8x real
+        # time fill a socket's buffer in a second, and a full buffer drops the
+        # next datagram (the ACK) in the kernel
+        good.recv(1.0)
+        good.inbox.clear()
         good.send(M.MAVLink_command_long_message(1, 1, req[0], 0, req[1], 0, 0, 0, 0, 0, 0))
         ack = good.wait("COMMAND_ACK", 10.0, lambda m: m.command == req[0])
         assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
@@ -145,5 +150,7 @@ def test_signed_station_commands_the_vehicle_unsigned_and_wrong_key_do_not(tmp_p
     summary = json.loads((out / "summary.json").read_text())
     link = summary["link"]
     assert link["rx_unsigned"] >= 3 and link["rx_bad_signature"] >= 3
+    # the two commands the signed station sent are the only ones that got through
+    assert link["cmd_commands"] == 2
     assert summary["final_mode"] == "hold"
     assert "Traceback" not in proc.stderr.read()
