@@ -67,9 +67,7 @@ from flightsw.prearm import load_prearm_config, run_prearm
 from flightsw.record import RecordRing, new_record
 from src_common.config import Section
 from src_common.state import N_NAV, NAV_ACT, NAV_ALT, NAV_MACH, NAV_T, NAV_VT, NAV_X
-
-#: the surfaces that can be stuck (actuator order; not the throttle)
-STUCK_SURFACES = ("rudder", "elevon_left", "elevon_right", "flap")
+from src_common.surfaces import SURFACES
 
 
 def parse_declared_stuck(data: dict, path: str | Path = "<dict>") -> tuple[tuple[str, float], ...]:
@@ -88,8 +86,8 @@ def parse_declared_stuck(data: dict, path: str | Path = "<dict>") -> tuple[tuple
         k = f"{key}[{i}]"
         if not isinstance(it, dict) or set(it) != {"surface", "position_deg"}:
             raise ConfigError(path, k, f"expected {{surface: NAME, position_deg: X}}, got {it!r}")
-        if it["surface"] not in STUCK_SURFACES:
-            raise ConfigError(path, f"{k}.surface", f"expected one of {STUCK_SURFACES}, got "
+        if it["surface"] not in SURFACES:
+            raise ConfigError(path, f"{k}.surface", f"expected one of {SURFACES}, got "
                                                     f"{it['surface']!r}")
         if any(s == it["surface"] for s, _ in out):
             raise ConfigError(path, f"{k}.surface", f"{it['surface']} declared twice")

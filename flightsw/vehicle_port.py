@@ -48,6 +48,7 @@ from flightsw.commander import Mode, ResultCode, in_air_nav
 from flightsw.link.port import Ticket
 from src_common.config import ConfigError
 from src_common.state import NAV_ALT, NAV_VT
+from src_common.surfaces import SURFACES
 
 #: MAVLink MAV_SEVERITY values used for the vehicle's events
 SEV_EMERGENCY, SEV_ALERT, SEV_CRITICAL, SEV_ERROR, SEV_WARNING, SEV_NOTICE, SEV_INFO = range(7)
@@ -383,10 +384,6 @@ _KINDS = {"arm": (), "disarm": (), "set_mode": ("mode",), "change_altitude": ("a
           "clear_stuck": ("surface",)}
 
 
-#: the surfaces a ground station may declare stuck (actuator order; not the throttle)
-_SURFACES = ("rudder", "elevon_left", "elevon_right", "flap")
-
-
 def _check_args(kind: str, a: dict) -> str:
     """"" if the request's arguments are well formed, else why ("unsupported": no such kind)."""
     if kind not in _KINDS:
@@ -394,8 +391,8 @@ def _check_args(kind: str, a: dict) -> str:
     for k in _KINDS[kind]:
         if k not in a:
             return f"missing argument {k!r}"
-    if "surface" in a and a["surface"] not in _SURFACES and a["surface"] not in range(4):
-        return f"surface must be one of {', '.join(_SURFACES)} (or 0..3), got {a['surface']!r}"
+    if "surface" in a and a["surface"] not in SURFACES and a["surface"] not in range(4):
+        return f"surface must be one of {', '.join(SURFACES)} (or 0..3), got {a['surface']!r}"
     if a.get("position_rad") is not None:
         try:
             v = float(a["position_rad"])

@@ -47,9 +47,9 @@ from scipy.linalg import expm
 from src_common.config import ActuatorConfig
 from src_common.jit import njit
 from src_common.state import ELEVON_L, ELEVON_R, FLAP, RUDDER
+from src_common.surfaces import N_SURF, SURFACES, parse_stuck_arg, surface_index
 
-N_SURF = 4
-SURFACE_NAMES = ("rudder", "elevon_left", "elevon_right", "flap")
+SURFACE_NAMES = SURFACES
 #: the surfaces that can be stuck (:meth:`Actuators.stick`), in surface order
 STICKABLE = SURFACE_NAMES
 _MAX_WN_H = 0.1  # largest wn * h per sub-step: keeps saturation entry/exit accurate
@@ -66,47 +66,9 @@ def surface_limits(cfg: ActuatorConfig) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
-def surface_index(surface: int | str) -> int:
-    """Index of a surface given by index (0..3) or name (:data:`SURFACE_NAMES`).
-
-    Raises
-    ------
-    ValueError
-        For anything else, naming the choices.
-    """
-    if isinstance(surface, str):
-        if surface in SURFACE_NAMES:
-            return SURFACE_NAMES.index(surface)
-    elif isinstance(surface, (int, np.integer)) and not isinstance(surface, bool):
-        if 0 <= int(surface) < N_SURF:
-            return int(surface)
-    raise ValueError(f"unknown surface {surface!r}; expected one of {', '.join(SURFACE_NAMES)} "
-                     f"or 0..{N_SURF - 1}")
-
-
 def parse_stick(text: str) -> tuple[str, float | None]:
-    """``SURFACE[@T]`` -> ``(surface name, T s or None)`` (the ``--stuck`` argument).
-
-    Raises
-    ------
-    ValueError
-        With one line naming what is wrong (unknown surface, bad time).
-    """
-    name, sep, when = str(text).partition("@")
-    name = name.strip()
-    if name not in SURFACE_NAMES:
-        raise ValueError(f"unknown surface {name!r} in {text!r}; expected SURFACE[@T] with "
-                         f"SURFACE one of {', '.join(SURFACE_NAMES)}")
-    if not sep:
-        return name, None
-    try:
-        t = float(when)
-    except ValueError:
-        t = math.nan
-    if not (math.isfinite(t) and t >= 0.0):
-        raise ValueError(f"bad time {when!r} in {text!r}; expected SURFACE@T with T seconds "
-                         f">= 0")
-    return name, t
+    """``SURFACE[@T]`` (:func:`src_common.surfaces.parse_stuck_arg`)."""
+    return parse_stuck_arg(text)
 
 
 def second_order_zoh(wn: float, zeta: float, h: float) -> np.ndarray:

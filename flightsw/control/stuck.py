@@ -51,59 +51,17 @@ import numpy as np
 from src_common.config import ConfigError, Section, load_yaml, resolve_config
 from src_common.jit import njit
 
+# the surfaces, their indices and the --stuck argument: one definition for the
+# simulator and the flight software (re-exported here)
+from src_common.surfaces import N_SURF, SURFACES, parse_stuck_arg, surface_index  # noqa: F401
+
 DEG = math.pi / 180.0
 
-#: the surfaces that can stick, in actuator order (indices 0..3 of ``ACT_NAMES``)
-SURFACES = ("rudder", "elevon_left", "elevon_right", "flap")
-N_SURF = 4
 
 #: reasons of a stuck event (:attr:`ControlChain.stuck_reason`), preformatted
 REASON_DECLARED = "declared stuck"
 REASON_DETECTED = "detected stuck: still, away from the servo model"
 REASON_CLEARED = "cleared"
-
-
-def surface_index(surface: int | str) -> int:
-    """Actuator index (0..3) of a surface given by index or name (:data:`SURFACES`).
-
-    Raises
-    ------
-    ValueError
-        For anything else (the throttle included), naming the choices.
-    """
-    if isinstance(surface, str):
-        if surface in SURFACES:
-            return SURFACES.index(surface)
-    elif isinstance(surface, (int, np.integer)) and not isinstance(surface, bool):
-        if 0 <= int(surface) < N_SURF:
-            return int(surface)
-    raise ValueError(f"unknown surface {surface!r}; expected one of {', '.join(SURFACES)} "
-                     f"(or their indices 0..{N_SURF - 1})")
-
-
-def parse_stuck_arg(text: str) -> tuple[str, float | None]:
-    """``SURFACE[@T]`` -> ``(surface, T in s or None)``, the ``--stuck`` argument.
-
-    Raises
-    ------
-    ValueError
-        One line naming what is wrong.
-    """
-    name, sep, when = str(text).partition("@")
-    name = name.strip()
-    if name not in SURFACES:
-        raise ValueError(f"--stuck {text}: unknown surface {name!r}; expected SURFACE[@T] "
-                         f"with SURFACE one of {', '.join(SURFACES)}")
-    if not sep:
-        return name, None
-    try:
-        t = float(when)
-    except ValueError:
-        t = math.nan
-    if not (math.isfinite(t) and t >= 0.0):
-        raise ValueError(f"--stuck {text}: bad time {when!r}; expected SURFACE@T with T in "
-                         f"seconds >= 0")
-    return name, t
 
 
 # --------------------------------------------------------------------------- config
