@@ -260,5 +260,5 @@ def _summary(plan: Plan, app: Any, stats: dict, closed: Any, stopped_by: str | N
     if parser is not None:
         # the nav input's frames: taken, and dropped (bad CRC, invalid or replayed)
         summary["nav_frames"] = {k: int(getattr(parser, k)) for k in (
-            "frames", "crc_errors", "invalid", "replayed", "dropped_bytes")}
+            "frames", "crc_errors", "invalid", "replayed", "resets", "dropped_bytes")}
     return finish_summary(summary, app), log_error

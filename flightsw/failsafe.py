@@ -127,8 +127,12 @@ def load_failsafe_config(path: str | Path | None = None) -> FailsafeConfig:
 
 
 class FailsafeEvent(NamedTuple):
-    """One set or clear of a source, and the action level before and after it."""
+    """One set or clear of a source, and the action level before and after it.
 
+    ``seq`` counts events from 1 (a reader on another thread asks for the ones
+    after the last it saw: :meth:`FailsafeMachine.events_since`)."""
+
+    seq: int
     t: float
     source: str
     set: bool
@@ -189,6 +193,9 @@ class FailsafeMachine:
             return False  # steady: nothing to time
         if not math.isfinite(t):
             raise ValueError(f"failsafe: time must be finite, got {t!r}")
+        for i in range(len(SOURCES)):
+            if self._since[i] > t:  # time moved back (a simulator reset)
+                self._since[i] = t
         changed_raw = raw ^ self._raw
         self._raw = raw
         if changed_raw:
@@ -235,7 +242,9 @@ class FailsafeMachine:
             self.details[i] = text
         elif not text:
             text = "condition gone"
-        self.events.append(FailsafeEvent(float(t), name, setting, before, level, text))
+        # appended whole, then counted: a reader selecting by seq sees each once
+        self.events.append(FailsafeEvent(self.event_count + 1, float(t), name, setting,
+                                         before, level, text))
         self.event_count += 1
 
     def set_action(self, name: str, action: FailsafeAction) -> None:
@@ -246,12 +255,12 @@ class FailsafeMachine:
         acts[i] = FailsafeAction(action)
         self._actions = tuple(acts)
 
-    def events_since(self, count: int) -> tuple[FailsafeEvent, ...]:
-        """The events after the first ``count`` (still in the history)."""
-        new = self.event_count - count
-        if new <= 0:
+    def events_since(self, seq: int) -> tuple[FailsafeEvent, ...]:
+        """The events with a sequence number above ``seq`` still in the history
+        (thread-safe against one writer: the copy is one C-level operation)."""
+        if self.event_count <= seq or not self.events:
             return ()
-        return tuple(self.events)[-min(new, len(self.events)):]
+        return tuple(e for e in tuple(self.events) if e.seq > seq)
 
     def reason(self) -> str:
         """The sources in force with their detectors' texts (for the commander)."""

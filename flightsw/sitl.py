@@ -390,7 +390,9 @@ def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
                 link = LinkRunner(app, hal, plan.link_cfg)
                 # the link_lost failsafe's input; in lockstep on the ground station's
                 # (wall) clock, see HeartbeatAge
-                app.watch_ground_link(HeartbeatAge(link.service, hal, time.monotonic))
+                age = HeartbeatAge(link.service, hal, time.monotonic)
+                link.after_poll.append(age.observe)
+                app.watch_ground_link(age)
                 progress.say(f"ground link on udp {link.address_text}; sending to "
                              f"{link.endpoints_text}")
             with progress.step("starting the simulator", "simulator listening"):

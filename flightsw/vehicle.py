@@ -210,6 +210,7 @@ class FlightApp:
         self.failsafe = FailsafeMachine(load_failsafe_config())
         self._fs_lock = threading.Lock()
         self._fs_level = FailsafeAction.NONE  # the level last handed to the commander
+        self._fs_handled = 0  # sequence number of the last failsafe event acted on
         self._fs_timeout = self.failsafe.cfg.link_timeout_s
         self._link_watch = None  # heartbeat_age(t) of the ground link, once watched
         self._fs_nav_action = None  # the nav gate's action the nav_lost source was given
@@ -453,10 +454,13 @@ class FlightApp:
         fs = self.failsafe
         com = self.commander
         level = fs.level
-        if fs.active & NAV_LOST and self.gate.action != "terminate":
-            # hold_trim: surfaces and throttle to the scheduled trim until good
-            # data return, then hold from where the aircraft is
-            self._hold_trim = True
+        for ev in fs.events_since(self._fs_handled):
+            self._fs_handled = ev.seq
+            if (ev.source == "nav_lost" and ev.set and self.gate.action != "terminate"
+                    and self.gate.phase != NavPhase.OK):
+                # hold_trim: surfaces and throttle to the scheduled trim until good
+                # data return, then hold from where the aircraft is
+                self._hold_trim = True
         if level > self._fs_level:
             com.failsafe(t, level, fs.reason())
         elif level < self._fs_level:
@@ -749,9 +753,16 @@ class FlightApp:
         # and the commander applies it here (the outputs stay latched at failsafe)
         self._failsafe_eval(t)
         exe = self._exe
-        if exe is not None and not exe.chain_ok and self.commander.pending:
+        chain_down = exe is not None and not exe.chain_ok
+        if chain_down and self.commander.pending:
             self._status = self.commander.tick(t)
         self.prearm_ok = self._prearm_ok_now()
+        if chain_down:
+            # no actuator_output task publishes while the chain is down: one record
+            # a health period keeps the failsafe (and the latched outputs) in the
+            # flight log and telemetry; the chain's tasks are not running, so this
+            # is the ring's only writer
+            self._publish(t)
 
     def _prearm_ok_now(self) -> bool:
         """The pre-arm checks on the newest published record (a consistent

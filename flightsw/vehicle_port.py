@@ -82,14 +82,14 @@ class HeartbeatAge:
     """Seconds since the ground link's last ground-station heartbeat (``inf`` before
     the first): the ``link_lost`` failsafe's input (``FlightApp.watch_ground_link``).
 
-    On the vehicle's clock (HAL time: onboard and in real-time SITL). With
-    ``wall_clock`` (a launcher's ``time.monotonic``) in lockstep, on the
-    ground station's clock instead: a lockstep flight runs many times faster
-    than real time, and a station that beats at 1 Hz of its own time would
-    look silent for seconds of simulated time between beats. The flight
-    software itself never reads a wall clock; a lockstep flight with no
-    station is unchanged (never heard, never lost), and one with a station is
-    paced by the station's clock anyway.
+    On the vehicle's clock (HAL time) when that runs at the stations' pace
+    (onboard, real-time SITL at speed 1). When it does not (lockstep, or
+    ``--realtime --speed X``: simulated time runs faster than a station's
+    1 Hz heartbeat, which would look silent for seconds of simulated time), on
+    the stations' clock instead: the launcher's glue calls :meth:`observe`
+    after every link poll, which reads its ``wall_clock``; the flight
+    software's per-tick call only reads the stored age and never a clock. A
+    lockstep flight with no station is unchanged (never heard, never lost).
 
     Parameters
     ----------
@@ -97,10 +97,10 @@ class HeartbeatAge:
         Anything with ``last_gcs_heartbeat_t`` (HAL time of the last heartbeat,
         ``-inf`` before the first): :class:`flightsw.link.service.LinkService`.
     hal
-        The HAL (its ``lockstep`` decides the clock, read at every call: a SITL
-        HAL learns it at connect).
+        The HAL (``lockstep`` and ``speed`` decide the clock, read at every
+        call: a SITL HAL learns them at connect).
     wall_clock
-        ``() -> s``; None: always the vehicle's clock.
+        ``() -> s`` for :meth:`observe`; None: always the vehicle's clock.
     """
 
     def __init__(self, link: Any, hal: Any, wall_clock=None):
@@ -109,18 +109,34 @@ class HeartbeatAge:
         self.wall_clock = wall_clock
         self._seen = -math.inf
         self._wall = 0.0
+        self._age = math.inf  # the stations' clock: the age at the last observe()
+
+    def _on_wall(self) -> bool:
+        hal = self.hal
+        return self.wall_clock is not None and (
+            bool(hal.lockstep) or float(getattr(hal, "speed", 1.0)) != 1.0)
+
+    def observe(self, t: float) -> None:
+        """After a link poll (glue): the age on the stations' clock."""
+        if not self._on_wall():
+            return
+        last = self.link.last_gcs_heartbeat_t
+        if last == -math.inf:
+            self._age = math.inf
+            return
+        now = self.wall_clock()
+        if last != self._seen:  # a new heartbeat since the last poll
+            self._seen = last
+            self._wall = now
+        self._age = now - self._wall
 
     def __call__(self, t: float) -> float:
+        if self._on_wall():
+            return self._age
         last = self.link.last_gcs_heartbeat_t
         if last == -math.inf:
             return math.inf
-        if self.wall_clock is None or not self.hal.lockstep:
-            return t - last
-        now = self.wall_clock()
-        if last != self._seen:  # a new heartbeat since the last call
-            self._seen = last
-            self._wall = now
-        return now - self._wall
+        return max(0.0, t - last)  # a reset may have moved HAL time back
 
 
 class VehicleLinkPort:
@@ -227,14 +243,12 @@ class VehicleLinkPort:
                                      f"{e.t:.2f} s: health {e.name} "
                                      f"{'set' if e.set else 'cleared'} ({e.detail})"))
         fs = app.failsafe
-        new = fs.event_count - self._failsafe_seen
-        if new > 0:
-            self._failsafe_seen = fs.event_count
-            for e in fs.events_since(fs.event_count - new):
-                sev = SEV_NOTICE
-                if e.set:
-                    sev = SEV_CRITICAL if e.level > 0 else SEV_WARNING
-                self._events.append((sev, str(e)))
+        for e in fs.events_since(self._failsafe_seen):
+            self._failsafe_seen = e.seq
+            sev = SEV_NOTICE  # a clear
+            if e.set:
+                sev = SEV_CRITICAL if e.level > e.level_before else SEV_WARNING
+            self._events.append((sev, str(e)))
         extra = len(self._events) - 256
         if extra > 0:
             del self._events[:extra]

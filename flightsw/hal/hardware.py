@@ -258,6 +258,13 @@ def encode_nav_frame(t: float, x12: np.ndarray, air6: np.ndarray, status: int) -
     return NAV_SYNC + body + struct.pack("<H", crc16_ccitt(body))
 
 
+#: consecutive frames older than the newest taken, each newer than the one
+#: before, that make the parser follow the INS's clock back (an INS restart, or
+#: one frame stamped far ahead): at 50 Hz a 0.1 s dropout, which the nav gate
+#: coasts through (navgate.coast_s 0.08, timeout 0.25 s)
+RESET_FRAMES = 5
+
+
 class NavFrameParser:
     """Byte-stream parser for SRC-NAV frames.
 
@@ -267,10 +274,12 @@ class NavFrameParser:
 
     A frame with a valid CRC is still dropped, and counted, when its time
     stamp is not finite (:attr:`invalid`) or not newer than the last frame
-    taken (:attr:`replayed`: a repeated, replayed or out-of-order frame, or an
-    INS whose clock went backwards; the nav gate then sees no fresh data and
-    times out). Non-finite values in the state are left to the nav gate,
-    which refuses them.
+    taken (:attr:`replayed`: a repeated, replayed or out-of-order frame),
+    unless :data:`RESET_FRAMES` such frames in a row agree with each other
+    (each newer than the last): then the INS's clock went back (a restart, or
+    a frame stamped far ahead before it) and the parser follows it
+    (:attr:`resets`), so no single frame locks the nav input out. Non-finite
+    values in the state are left to the nav gate, which refuses them.
     """
 
     def __init__(self) -> None:
@@ -284,6 +293,9 @@ class NavFrameParser:
         self.dropped_bytes = 0
         self.invalid = 0
         self.replayed = 0
+        self.resets = 0  # the INS's clock accepted going back (RESET_FRAMES agreeing)
+        self._back_run = 0
+        self._back_t = 0.0
 
     def feed(self, data: bytes | bytearray | memoryview) -> int:
         """Consume bytes; return the number of good frames completed."""
@@ -318,9 +330,19 @@ class NavFrameParser:
                 del buf[:NAV_FRAME_SIZE]
                 continue
             if self.frames and t <= self.t_ins:
-                self.replayed += 1
-                del buf[:NAV_FRAME_SIZE]
-                continue
+                # older than the newest taken: a replay, or the INS restarted (its
+                # clock from zero) after a frame stamped far ahead. Dropped, unless
+                # RESET_FRAMES in a row agree with each other (each newer than the
+                # one before): then the INS's clock is what it says, counted a reset
+                run = self._back_run
+                self._back_run = run + 1 if run == 0 or t > self._back_t else 1
+                self._back_t = t
+                if self._back_run < RESET_FRAMES:
+                    self.replayed += 1
+                    del buf[:NAV_FRAME_SIZE]
+                    continue
+                self.resets += 1
+            self._back_run = 0
             self.t_ins = t
             self.x[:] = vals[1:13]
             self.air[:] = vals[13:19]
@@ -370,14 +392,23 @@ class UdpByteSource:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, port))
         self.sock.setblocking(False)
+        self.errors = 0
+
+    #: datagrams read per call at most: a flood waits in the socket (and the
+    #: kernel drops what overflows it) instead of keeping the nav task busy
+    MAX_DATAGRAMS = 16
 
     def read_available(self) -> bytes:
         chunks = []
-        while True:
+        for _ in range(self.MAX_DATAGRAMS):
             try:
                 chunks.append(self.sock.recv(4096))
             except (BlockingIOError, InterruptedError):
-                return b"".join(chunks)
+                break
+            except OSError:
+                self.errors += 1  # an ICMP error on the socket: nothing to read now
+                break
+        return b"".join(chunks)
 
     def close(self) -> None:
         self.sock.close()

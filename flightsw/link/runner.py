@@ -106,6 +106,9 @@ class LinkRunner:
                               f"({exc.strerror}); choose another with --link-port or "
                               f"fly without it (--no-link)") from None
         self._stop = threading.Event()
+        #: called with the HAL time after every poll (on the link's thread in real
+        #: time): e.g. :meth:`flightsw.vehicle_port.HeartbeatAge.observe`
+        self.after_poll: list = []
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
 
@@ -128,12 +131,7 @@ class LinkRunner:
 
     def task(self, t: float) -> None:
         if self.inline:
-            signer = self.service.signer
-            if signer is not None:
-                # lockstep: the signing clock follows the stations' (wall) clock,
-                # not simulated time (Signer.rebase says why)
-                signer.rebase(t, time.time())
-            self.service.poll(t)
+            self._poll(t)
             return
         th = self._thread
         if th is None or not th.is_alive():
@@ -142,6 +140,18 @@ class LinkRunner:
     def _restart(self) -> None:
         if not self.inline and (self._thread is None or not self._thread.is_alive()):
             self._start_thread()
+
+    def _poll(self, t: float) -> None:
+        """One poll at HAL time ``t``, with the glue's wall-clock work around it."""
+        svc = self.service
+        signer = svc.signer
+        if signer is not None:
+            # the signing clock follows the stations' (wall) clock, not HAL time,
+            # which in lockstep or at --speed X runs faster (Signer.rebase)
+            signer.rebase(t, time.time())
+        svc.poll(t)
+        for fn in self.after_poll:
+            fn(t)
 
     def _start_thread(self) -> None:
         self._stop.clear()
@@ -158,7 +168,7 @@ class LinkRunner:
                 wait = _PENDING_S if cmds.pending else _IDLE_S
                 select.select([fd], [], [], wait)
                 limited = svc.transport.stats["rx_limited_polls"]
-                svc.poll(hal.time_s())
+                self._poll(hal.time_s())
                 if svc.transport.stats["rx_limited_polls"] != limited:
                     stop.wait(_FLOOD_REST_S)
         except BaseException as exc:  # reported by task() on the executive's thread

@@ -249,7 +249,8 @@ class UdpTransport:
                 del bk[next(iter(bk))]  # the source heard longest ago
             b = _Bucket(rl.burst, t)
         else:
-            b.tokens = min(rl.burst, b.tokens + (t - b.t) * rl.datagrams_per_s)
+            # max(0): HAL time moves back on a simulator reset
+            b.tokens = min(rl.burst, b.tokens + max(0.0, t - b.t) * rl.datagrams_per_s)
             b.t = t
         bk[addr] = b
         if b.tokens < 1.0:

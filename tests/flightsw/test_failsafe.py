@@ -60,6 +60,7 @@ class _Link:
 
 class _Hal:
     lockstep = False
+    speed = 1.0
 
 
 def test_heartbeat_age_on_the_vehicle_clock_and_in_lockstep_on_the_stations():
@@ -69,16 +70,30 @@ def test_heartbeat_age_on_the_vehicle_clock_and_in_lockstep_on_the_stations():
     age = HeartbeatAge(link, hal, lambda: wall[0])
     assert age(3.0) == math.inf  # never heard
     link.last_gcs_heartbeat_t = 2.0
-    assert age(3.5) == 1.5  # real time: HAL time since the heartbeat
+    age.observe(3.5)  # real time at speed 1: nothing to observe
+    assert age(3.5) == 1.5  # HAL time since the heartbeat
+    assert age(1.0) == 0.0  # HAL time moved back (a reset): not negative
     hal.lockstep = True  # lockstep: simulated time runs 10x here, the station's 1x
+    assert age(3.5) == math.inf  # not observed yet on the stations' clock
+    age.observe(3.5)
     assert age(3.5) == 0.0  # the heartbeat is new to this clock: age 0 from now
     wall[0] = 100.4
+    age.observe(7.5)
     assert age(7.5) == pytest.approx(0.4)  # 4 s simulated, 0.4 s of the station's time
+    wall[0] = 100.9
+    assert age(7.9) == pytest.approx(0.4)  # the tick reads the stored age, no clock
     link.last_gcs_heartbeat_t = 7.6
     wall[0] = 101.0
+    age.observe(7.7)
     assert age(7.7) == 0.0
     wall[0] = 106.5
+    age.observe(60.0)
     assert age(60.0) == pytest.approx(5.5)
+    hal.lockstep, hal.speed = False, 4.0  # real time at 4x: the stations' clock too
+    wall[0] = 107.5
+    age.observe(64.0)
+    assert age(64.0) == pytest.approx(6.5)
+    hal.speed = 1.0
     assert HeartbeatAge(link, hal)(60.0) == pytest.approx(52.4)  # no wall clock: HAL time
 
 

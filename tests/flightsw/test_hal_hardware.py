@@ -277,6 +277,27 @@ def test_nav_frames_replayed_out_of_order_or_with_a_nonfinite_time_are_dropped_a
     assert p.feed(frame(2.0)[:25] + frame(3.0)) == 1 and p.t_ins == 3.0
 
 
+def test_one_frame_stamped_far_ahead_does_not_lock_the_nav_input_out():
+    """A forged (or corrupt but CRC-valid) frame at t = 1e12, then the real INS
+    at 50 Hz: RESET_FRAMES frames agreeing with each other take the INS's clock
+    back; a replay of one old frame between them does not count as agreement."""
+    from flightsw.hal.hardware import RESET_FRAMES
+
+    p = NavFrameParser()
+    assert p.feed(frame(10.0)) == 1
+    assert p.feed(frame(1e12)) == 1 and p.t_ins == 1e12
+    got = [p.feed(frame(10.02 + 0.02 * k)) for k in range(RESET_FRAMES + 2)]
+    assert got == [0] * (RESET_FRAMES - 1) + [1, 1, 1]
+    assert p.resets == 1 and p.replayed == RESET_FRAMES - 1
+    assert p.t_ins == pytest.approx(10.02 + 0.02 * (RESET_FRAMES + 1))
+    # a replayed old frame in between breaks the run: still dropped
+    q = NavFrameParser()
+    q.feed(frame(50.0))
+    for k in range(RESET_FRAMES - 1):
+        assert q.feed(frame(1.0 + k)) == 0
+    assert q.feed(frame(1.0)) == 0 and q.resets == 0  # not newer than the last: run restarts
+
+
 @settings(max_examples=150, deadline=None)
 @given(junk=st.lists(st.binary(max_size=120), max_size=6),
        cuts=st.lists(st.integers(0, NAV_FRAME_SIZE - 1), max_size=6))
@@ -288,7 +309,7 @@ def test_nav_frame_parser_never_raises_and_finds_every_intact_frame(junk, cuts):
     times = []
     for k in range(max(len(junk), len(cuts)) + 1):
         if k < len(junk):
-            stream += junk[k].replace(b"\xa5", b"\x00")  # junk that holds no sync byte
+            stream += junk[k]  # sync bytes and false headers in it too
         if k < len(cuts):
             stream += frame(100.0 + 2 * k)[:cuts[k]]  # a truncated frame
         t = 101.0 + 2 * k
@@ -297,3 +318,28 @@ def test_nav_frame_parser_never_raises_and_finds_every_intact_frame(junk, cuts):
     for i in range(0, len(stream), 37):  # arbitrary chunking
         p.feed(bytes(stream[i:i + 37]))
     assert p.frames == len(times) and p.t_ins == times[-1]
+
+
+def test_udp_nav_source_reads_a_bounded_number_of_datagrams_per_call():
+    import socket
+
+    from flightsw.hal.hardware import UdpByteSource
+
+    src = UdpByteSource("127.0.0.1", 0)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        addr = src.sock.getsockname()
+        for k in range(40):
+            tx.sendto(frame(1.0 + k), addr)
+        import time
+
+        time.sleep(0.05)
+        first = src.read_available()
+        assert len(first) == UdpByteSource.MAX_DATAGRAMS * NAV_FRAME_SIZE
+        p = NavFrameParser()
+        assert p.feed(first) == UdpByteSource.MAX_DATAGRAMS
+        rest = src.read_available() + src.read_available()
+        assert p.feed(rest) == 40 - UdpByteSource.MAX_DATAGRAMS and p.t_ins == 40.0
+    finally:
+        tx.close()
+        src.close()

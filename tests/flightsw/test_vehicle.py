@@ -280,6 +280,11 @@ def test_a_control_chain_fault_is_the_task_fault_failsafe():
     ev = next(e for e in app.failsafe.events if e.source == "task_fault")
     assert ev.set and "controller" in ev.detail and ev.level == 1
     assert app.commander.state.failsafe == 1  # hold, config/vehicle.yaml
+    # and in the record the log and telemetry read (published by the health task)
+    rec = app.latest
+    app.ring.latest(rec)
+    assert rec["failsafe_flags"] & TASK_FAULT and rec["failsafe"] == 1
+    assert np.array_equal(rec["u_out"], hal.outputs)  # the latched failsafe outputs
 
 
 def test_a_hold_entered_outside_the_envelopes_margins_is_flown_back_inside_them():
