@@ -22,6 +22,7 @@ from src_common.state import ELEVON_L, NAV_ACT, NAV_X, XN
 pytestmark = pytest.mark.slow
 
 DURATION = 12.0
+FLOODED_S = 100.0  # the flooded flight: about 12 s of wall time in lockstep here
 SEED = 3
 
 
@@ -30,19 +31,22 @@ def _cfg():
     return Section(load_yaml(p), p)
 
 
-def _sitl_flight(tmp_path, name, link=("--link-port", "0")):
+def _sitl_flight(tmp_path, name, link=("--link-port", "0"), duration=DURATION,
+                 turbulence="light"):
     out = tmp_path / name
-    rc = main(["--duration", str(DURATION), "--turbulence", "light", "--seed", str(SEED),
+    rc = main(["--duration", str(duration), "--turbulence", turbulence, "--seed", str(SEED),
                "--out", str(out), "--no-plots", *link])
     assert rc == 0
     return read_log(out).records, json.loads((out / "summary.json").read_text())
 
 
 def _flooded_signed_flight(tmp_path):
-    """The same flight with MAVLink signing on and its link flooded for the whole
-    of it: 10 000 hostile datagrams a second (random bytes, truncated and corrupted
-    frames, spoofed system ids, unsigned and wrongly signed commands with nonsense
-    fields: tests/flightsw/link/flood.py) from a child process."""
+    """A calm flight of FLOODED_S (at least 10 s of wall time in lockstep) with
+    MAVLink signing on and its link flooded for the whole of it: 10 000
+    hostile datagrams a second (random bytes, truncated and corrupted frames,
+    spoofed system ids, unsigned and wrongly signed commands with nonsense
+    fields: tests/flightsw/link/flood.py) from 100 source addresses, more than
+    the per-source limiter tracks, from a child process."""
     import os
     import socket
 
@@ -54,12 +58,15 @@ def _flooded_signed_flight(tmp_path):
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
     s.close()
-    with Flood(("127.0.0.1", port), rate_pps=10_000, duration_s=120.0) as f:
+
+    with Flood(("127.0.0.1", port), rate_pps=10_000, duration_s=180.0, sources=100) as f:
         rec, summary = _sitl_flight(tmp_path, "b", ("--link-port", str(port),
-                                                    "--signing-key", str(key)))
+                                                    "--signing-key", str(key)), FLOODED_S,
+                                    "none")
         flooding = f.proc.poll() is None  # still flooding when the flight ended
         f.proc.kill()
     assert flooding
+    assert summary["executive"]["loop_wall_s"] >= 10.0, summary["executive"]
     return rec, summary
 
 
@@ -84,16 +91,10 @@ FIELDS = ("nav", "x_ref", "u_cmd", "u_out", "unmet", "mode")
 
 def test_sitl_flight_repeats_bit_for_bit_and_matches_in_process(tmp_path):
     a, summary = _sitl_flight(tmp_path, "a")
-    # the second flight flooded with hostile MAVLink, signing on: nothing of it
-    # is flown, no tick is missed, everything is counted
-    b, sb = _flooded_signed_flight(tmp_path)
-    for sm in (summary, sb):
-        assert sm["failsafe_during_flight"] is False
-        assert sm["executive"]["slips"] == 0
-        assert sm["final_mode"] == "mission"
-    lk = sb["link"]
-    assert lk["rx_datagrams"] > 100 and lk["rx_unsigned"] > 0 and lk["rx_bad_signature"] > 0
-    assert lk["cmd_commands"] == 0 and b.size == a.size  # no command got through
+    b, _ = _sitl_flight(tmp_path, "b")
+    assert summary["failsafe_during_flight"] is False
+    assert summary["executive"]["slips"] == 0
+    assert summary["final_mode"] == "mission"
     assert a.size == round(DURATION * 100)  # every control tick of the flight is in the log
     for k in FIELDS:
         assert np.array_equal(a[k], b[k]), k
@@ -106,3 +107,19 @@ def test_sitl_flight_repeats_bit_for_bit_and_matches_in_process(tmp_path):
     xn = NAV_X.start + XN
     assert a["nav"][-1, xn] - a["nav"][0, xn] > 1000.0
     assert np.ptp(a["nav"][:, NAV_ACT.start + ELEVON_L]) > 0.0
+
+
+def test_a_flood_of_hostile_mavlink_with_signing_on_changes_nothing_in_lockstep(tmp_path):
+    """10 000 hostile datagrams a second from 100 addresses for a 100 s calm
+    flight (over 10 s of wall time): no slip, no command through, the flood
+    read and refused (counted), and the flight as calm flights are (the README's
+    main job: altitude within 0.1 m)."""
+    r, sb = _flooded_signed_flight(tmp_path)
+    assert sb["failsafe_during_flight"] is False and sb["executive"]["slips"] == 0
+    assert sb["final_mode"] == "mission" and r.size == round(FLOODED_S * 100)
+    assert np.all(np.diff(r["tick"]) == 1)  # every control tick ran and was logged
+    lk = sb["link"]
+    assert lk["rx_datagrams"] > 10_000 and lk["rx_unsigned"] > 1000
+    assert lk["rx_bad_signature"] > 100 and lk["rx_frames"] > 5000
+    assert lk["cmd_commands"] == 0  # no command got through
+    assert sb["max_alt_error_m"] < 0.1 and sb["limit_violations"] == 0
