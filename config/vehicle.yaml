@@ -134,8 +134,10 @@ health:
 # flightsw/vehicle.py: surfaces known to be stuck before the flight (a failed
 # servo the aircraft is cleared to fly with), flown around from the start as
 # the control chain flies around one it detects in flight
-# (docs/allocation_guidance.md). A ground station declares or clears one in
-# flight (docs/link.md). Example: [{surface: elevon_left, position_deg: 1.5}]
+# (docs/allocation_guidance.md). In flight the vehicle's link port takes
+# declare_stuck / clear_stuck requests (flightsw/vehicle_port.py; no MAVLink
+# command is mapped to them yet). Positions inside the surface's travel.
+# Example: [{surface: elevon_left, position_deg: 1.5}]
 stuck_surfaces:
   declared: []
 

@@ -70,6 +70,16 @@ from src_common.state import N_NAV, NAV_ACT, NAV_ALT, NAV_MACH, NAV_T, NAV_VT, N
 from src_common.surfaces import SURFACES
 
 
+def surface_travel_rad(actuators, surface: str) -> tuple[float, float]:
+    """The travel of a surface (rad) in an airframe's actuator config."""
+    a = actuators
+    if surface == "rudder":
+        return -a.rudder_limit_rad, a.rudder_limit_rad
+    if surface == "flap":
+        return a.flap_min_rad, a.flap_max_rad
+    return -a.elevon_limit_rad, a.elevon_limit_rad
+
+
 def parse_declared_stuck(data: dict, path: str | Path = "<dict>") -> tuple[tuple[str, float], ...]:
     """``stuck_surfaces.declared`` of a vehicle config: ``((surface, position_rad), ...)``."""
     from src_common.config import ConfigError
@@ -92,8 +102,11 @@ def parse_declared_stuck(data: dict, path: str | Path = "<dict>") -> tuple[tuple
         if any(s == it["surface"] for s, _ in out):
             raise ConfigError(path, f"{k}.surface", f"{it['surface']} declared twice")
         v = it["position_deg"]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                or abs(v) > 90.0:
+        try:
+            finite = not isinstance(v, bool) and math.isfinite(float(v))
+        except (TypeError, ValueError, OverflowError):
+            finite = False
+        if not isinstance(v, (int, float)) or not finite or abs(float(v)) > 90.0:
             raise ConfigError(path, f"{k}.position_deg", f"expected degrees within +-90, "
                                                          f"got {v!r}")
         out.append((it["surface"], float(v) * math.pi / 180.0))
@@ -193,7 +206,15 @@ class FlightApp:
         from src_common.config import load_yaml
 
         vpath = default_vehicle_config()
-        for surface, pos in parse_declared_stuck(load_yaml(vpath), vpath):
+        for k, (surface, pos) in enumerate(parse_declared_stuck(load_yaml(vpath), vpath)):
+            lo, hi = surface_travel_rad(self.af.actuators, surface)
+            if not lo - 1e-9 <= pos <= hi + 1e-9:
+                from src_common.config import ConfigError
+
+                raise ConfigError(vpath, f"stuck_surfaces.declared[{k}].position_deg",
+                                  f"{pos * 180 / math.pi:g} deg is outside the {surface}'s "
+                                  f"travel {lo * 180 / math.pi:g}..{hi * 180 / math.pi:g} deg "
+                                  f"({self.af.source})")
             try:
                 self.chain.declare_stuck(surface, pos, 0.0)
             except ValueError as e:  # an architecture that cannot fly around it

@@ -312,7 +312,14 @@ class VehicleLinkPort:
         if kind == "set_param":
             return app.params.set(t, str(a["name"]), float(a["value"]))
         if kind == "declare_stuck":
+            from flightsw.vehicle import surface_travel_rad
+
             pos = a.get("position_rad")
+            name = a["surface"] if isinstance(a["surface"], str) else SURFACES[int(a["surface"])]
+            lo, hi = surface_travel_rad(app.af.actuators, name)
+            if pos is not None and not lo - 1e-9 <= float(pos) <= hi + 1e-9:
+                return _DEN, (f"declare_stuck: {name} at {math.degrees(float(pos)):g} deg is "
+                              f"outside its travel {math.degrees(lo):g}..{math.degrees(hi):g} deg")
             surf = a["surface"] if isinstance(a["surface"], str) else int(a["surface"])
             app.chain.declare_stuck(surf, None if pos is None else float(pos), t)
             return _ACC, ""

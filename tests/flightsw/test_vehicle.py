@@ -329,6 +329,9 @@ def test_a_surface_declared_stuck_by_the_ground_is_flown_around_and_reported():
     exe.run(duration_s=1.0)
     bad = port.submit("declare_stuck", surface="aileron")
     assert bad.done and bad.result == 2 and "surface must be one of" in bad.reason
+    far = port.submit("declare_stuck", surface="flap", position_rad=80 * DEG)
+    exe.run(duration_s=0.05)
+    assert far.done and far.result == 2 and "outside its travel 0..40 deg" in far.reason
     t = port.submit("declare_stuck", surface="elevon_left")  # where it is now
     exe.run(duration_s=1.0)
     assert t.done and t.result == 0, t.reason
@@ -357,6 +360,7 @@ def test_declared_stuck_surfaces_config_errors_name_the_key():
             ([{"surface": "flap", "position_deg": 1.0}, {"surface": "flap",
                                                           "position_deg": 2.0}],
              "declared[1].surface"),
+            ([{"surface": "flap", "position_deg": 10**400}], "declared[0].position_deg"),
             ("flap", "stuck_surfaces.declared")):
         with pytest.raises(ConfigError, match=key.replace("[", r"\[").replace("]", r"\]")):
             parse_declared_stuck({"stuck_surfaces": {"declared": declared}}, "v.yaml")
