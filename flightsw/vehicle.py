@@ -787,7 +787,8 @@ class FlightApp:
 
     def _prearm_ok_now(self) -> bool:
         """The pre-arm checks on the newest published record (a consistent
-        snapshot: this may run on the health thread; the HAL is not read)."""
+        snapshot: this may run on the health thread, so the nav is not read
+        from the HAL; only its fault flags and error count, plain attributes)."""
         from flightsw.navgate import NavStatus
 
         if self._status.armed:
