@@ -518,6 +518,14 @@ def _stuck_summary(plan: Plan, app: Any, log: dict | None) -> dict[str, Any]:
         "position_deg": math.degrees(chain.stuck_positions[i]) if found else None,
         "reason": chain.stuck_reason}
     if log is not None and log["t"].size:
-        out["leg_completed"] = bool(log["t"][-1] >= t1 - app.dt)
-        out["leg_metrics"] = leg_metrics(app.af, log, t0, t1, app.dt)
+        lm = leg_metrics(app.af, log, t0, t1, app.dt)
+        # in the air but not under control (as the scenarios judge it): banked off
+        # the reference by more than the mission's bank limit; or terminated
+        lost = bool(lm and lm["max_bank_error_deg"]
+                    > math.degrees(plan.mission.limits.max_bank_rad))
+        out["lost_control"] = lost
+        out["terminated"] = app.mode_name == "terminate"
+        out["leg_completed"] = bool(log["t"][-1] >= t1 - app.dt and not lost
+                                    and not out["terminated"])
+        out["leg_metrics"] = lm
     return out

@@ -45,6 +45,7 @@ def test_sitl_elevon_stuck_in_the_turn_leg_completed(tmp_path):
     assert st["surface"] == "elevon_left" and st["leg_kind"] == "turn"
     assert st["detected"] and 8.0 < st["detected_at_s"] < 10.0
     assert st["leg_completed"] and s["final_mode"] == "hold"
+    assert st["lost_control"] is False and st["terminated"] is False
     assert st["leg_metrics"]["max_path_error_m"] < 10.0
     # the simulator's surface (the nav's feedback) never moved after 8 s, and the
     # flight software holds it where the simulator has it
