@@ -67,17 +67,7 @@ from flightsw.prearm import load_prearm_config, run_prearm
 from flightsw.record import RecordRing, new_record
 from src_common.config import Section
 from src_common.state import N_NAV, NAV_ACT, NAV_ALT, NAV_MACH, NAV_T, NAV_VT, NAV_X
-from src_common.surfaces import SURFACES
-
-
-def surface_travel_rad(actuators, surface: str) -> tuple[float, float]:
-    """The travel of a surface (rad) in an airframe's actuator config."""
-    a = actuators
-    if surface == "rudder":
-        return -a.rudder_limit_rad, a.rudder_limit_rad
-    if surface == "flap":
-        return a.flap_min_rad, a.flap_max_rad
-    return -a.elevon_limit_rad, a.elevon_limit_rad
+from src_common.surfaces import SURFACES, surface_limits
 
 
 def parse_declared_stuck(data: dict, path: str | Path = "<dict>") -> tuple[tuple[str, float], ...]:
@@ -206,8 +196,9 @@ class FlightApp:
         from src_common.config import load_yaml
 
         vpath = default_vehicle_config()
+        lows, highs = surface_limits(self.af.actuators)
         for k, (surface, pos) in enumerate(parse_declared_stuck(load_yaml(vpath), vpath)):
-            lo, hi = surface_travel_rad(self.af.actuators, surface)
+            lo, hi = lows[SURFACES.index(surface)], highs[SURFACES.index(surface)]
             if not lo - 1e-9 <= pos <= hi + 1e-9:
                 from src_common.config import ConfigError
 
@@ -435,7 +426,7 @@ class FlightApp:
 
     def chain_stuck_mask(self) -> int:
         """Surfaces the allocator flies around as stuck (bit i: actuator i)."""
-        return int(getattr(self.chain, "stuck_mask", 0))
+        return self.chain.stuck_mask
 
     def _failsafe_eval(self, t: float) -> None:
         if not self._fs_lock.acquire(blocking=False):

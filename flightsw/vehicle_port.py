@@ -48,7 +48,7 @@ from flightsw.commander import Mode, ResultCode, in_air_nav
 from flightsw.link.port import Ticket
 from src_common.config import ConfigError
 from src_common.state import NAV_ALT, NAV_VT
-from src_common.surfaces import SURFACES
+from src_common.surfaces import SURFACES, surface_index, surface_limits
 
 #: MAVLink MAV_SEVERITY values used for the vehicle's events
 SEV_EMERGENCY, SEV_ALERT, SEV_CRITICAL, SEV_ERROR, SEV_WARNING, SEV_NOTICE, SEV_INFO = range(7)
@@ -312,11 +312,12 @@ class VehicleLinkPort:
         if kind == "set_param":
             return app.params.set(t, str(a["name"]), float(a["value"]))
         if kind == "declare_stuck":
-            from flightsw.vehicle import surface_travel_rad
-
             pos = a.get("position_rad")
-            name = a["surface"] if isinstance(a["surface"], str) else SURFACES[int(a["surface"])]
-            lo, hi = surface_travel_rad(app.af.actuators, name)
+            i = surface_index(a["surface"] if isinstance(a["surface"], str)
+                              else int(a["surface"]))
+            name = SURFACES[i]
+            lows, highs = surface_limits(app.af.actuators)
+            lo, hi = lows[i], highs[i]
             if pos is not None and not lo - 1e-9 <= float(pos) <= hi + 1e-9:
                 return _DEN, (f"declare_stuck: {name} at {math.degrees(float(pos)):g} deg is "
                               f"outside its travel {math.degrees(lo):g}..{math.degrees(hi):g} deg")

@@ -46,24 +46,18 @@ from scipy.linalg import expm
 
 from src_common.config import ActuatorConfig
 from src_common.jit import njit
-from src_common.state import ELEVON_L, ELEVON_R, FLAP, RUDDER
-from src_common.surfaces import N_SURF, SURFACES, parse_stuck_arg, surface_index
+from src_common.surfaces import (
+    N_SURF,
+    SURFACES,
+    parse_stuck_arg,
+    surface_index,
+    surface_limits,
+)
 
 SURFACE_NAMES = SURFACES
 #: the surfaces that can be stuck (:meth:`Actuators.stick`), in surface order
 STICKABLE = SURFACE_NAMES
 _MAX_WN_H = 0.1  # largest wn * h per sub-step: keeps saturation entry/exit accurate
-
-
-def surface_limits(cfg: ActuatorConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper position limits (rad) in surface order."""
-    lo = np.empty(N_SURF)
-    hi = np.empty(N_SURF)
-    lo[RUDDER], hi[RUDDER] = -cfg.rudder_limit_rad, cfg.rudder_limit_rad
-    lo[ELEVON_L], hi[ELEVON_L] = -cfg.elevon_limit_rad, cfg.elevon_limit_rad
-    lo[ELEVON_R], hi[ELEVON_R] = -cfg.elevon_limit_rad, cfg.elevon_limit_rad
-    lo[FLAP], hi[FLAP] = cfg.flap_min_rad, cfg.flap_max_rad
-    return lo, hi
 
 
 def parse_stick(text: str) -> tuple[str, float | None]:

@@ -18,6 +18,16 @@ SURFACES = ("rudder", "elevon_left", "elevon_right", "flap")
 N_SURF = 4
 
 
+def surface_limits(actuators) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper position limits (rad) of the surfaces, in :data:`SURFACES`
+    order, from an airframe's actuator config (``Airframe.actuators``)."""
+    a = actuators
+    lo = np.array([-a.rudder_limit_rad, -a.elevon_limit_rad, -a.elevon_limit_rad,
+                   a.flap_min_rad])
+    hi = np.array([a.rudder_limit_rad, a.elevon_limit_rad, a.elevon_limit_rad, a.flap_max_rad])
+    return lo, hi
+
+
 def surface_index(surface: int | str) -> int:
     """Actuator index (0..3) of a surface given by index or name (:data:`SURFACES`).
 

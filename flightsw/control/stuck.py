@@ -53,7 +53,13 @@ from src_common.jit import njit
 
 # the surfaces, their indices and the --stuck argument: one definition for the
 # simulator and the flight software (re-exported here)
-from src_common.surfaces import N_SURF, SURFACES, parse_stuck_arg, surface_index  # noqa: F401
+from src_common.surfaces import (  # noqa: F401
+    N_SURF,
+    SURFACES,
+    parse_stuck_arg,
+    surface_index,
+    surface_limits,
+)
 
 DEG = math.pi / 180.0
 
@@ -219,10 +225,7 @@ class StuckDetector:
         self.cfg = cfg
         self.instant = bool(instant)
         a = actuators
-        self.lo = np.array([-a.rudder_limit_rad, -a.elevon_limit_rad, -a.elevon_limit_rad,
-                            a.flap_min_rad])
-        self.hi = np.array([a.rudder_limit_rad, a.elevon_limit_rad, a.elevon_limit_rad,
-                            a.flap_max_rad])
+        self.lo, self.hi = surface_limits(a)
         self.rate_limit = float(a.rate_limit_rad_s)
         self._servo = (a.natural_frequency_rad_s, a.damping)
         self._zoh = np.zeros(6)
