@@ -164,6 +164,15 @@ def _f32(v: float) -> float:
     return float(str(np.float32(v)))
 
 
+def _f32_positive(seq: int | None, key: str, v: float) -> float:
+    """:func:`_f32` of a value that must stay a finite number > 0 once rounded to
+    float32 (a speed of 1e-50 is > 0 as a double and 0 on the wire)."""
+    r = _f32(v)
+    if not (math.isfinite(r) and r > 0.0):
+        raise MissionItemError(seq, key, f"expected a finite number > 0 in float32, got {v!r}")
+    return r
+
+
 def _res(key: str, v: float) -> float:
     """``v`` rounded to the decimal resolution of ``key`` (:data:`RESOLUTION`)."""
     return round(v, int(round(-math.log10(RESOLUTION[key])))) + 0.0  # + 0.0: no -0.0
@@ -396,9 +405,9 @@ def _items_to_mission(items: list[MissionItem], home: Home, base: dict | None = 
                 if legs:
                     raise MissionItemError(it.seq, "param2", "an airspeed change after the first "
                                            "leg is not supported (the mission flies one airspeed)")
-                V = _f32(speed)
+                V = _f32_positive(it.seq, "param2", speed)
             elif stype in (SPEED_TYPE_CLIMB_SPEED, SPEED_TYPE_DESCENT_SPEED):
-                rates[int(stype)] = _f32(speed)
+                rates[int(stype)] = _f32_positive(it.seq, "param2", speed)
             else:
                 raise MissionItemError(it.seq, "param1", f"speed type {stype} not supported "
                                        "(0 airspeed, 2 climb, 3 descent)")
@@ -475,8 +484,8 @@ def _items_to_mission(items: list[MissionItem], home: Home, base: dict | None = 
                 raise MissionItemError(it.seq, "param3", "radius 0: the turn radius gives its "
                                        "period (R = V T / 2 pi), sign the direction")
             s = 1.0 if radius > 0 else -1.0
-            R = abs(_f32(radius))
-            dpsi = _res("heading_change_deg", 360.0 * _f32(turns))
+            R = _f32_positive(it.seq, "param3", abs(radius))
+            dpsi = _res("heading_change_deg", 360.0 * _f32_positive(it.seq, "param1", turns))
             cn, ce = n - s * R * math.sin(psi), e + s * R * math.cos(psi)
             pn, pe = _position(it, home)
             off = math.hypot(pn - cn, pe - ce)
@@ -489,7 +498,11 @@ def _items_to_mission(items: list[MissionItem], home: Home, base: dict | None = 
                 omega = leg["rate_deg_s"] * _DEG
             else:
                 leg["period_s"] = _res("period_s", 2.0 * math.pi * R / V)
-                omega = 2.0 * math.pi / leg["period_s"]
+                period = leg["period_s"]
+                omega = 2.0 * math.pi / period if period > 0.0 else 0.0
+            if not (math.isfinite(omega) and omega > 0.0):
+                raise MissionItemError(it.seq, "param3", f"a turn of radius {R} m at {V} m/s "
+                                       "has no rate at the mission's resolution")
             direction = "right" if s > 0 else "left"
             if bl.get("type") != "turn" or "direction" in bl or direction != "right":
                 leg["direction"] = direction

@@ -197,6 +197,11 @@ def _broken(at: int, **change) -> list[MissionItem]:
     (9, {"autocontinue": 0}, "autocontinue", "continue"),
     (0, {"command": MAV_CMD_NAV_LOITER_TURNS}, "command", "start"),
     (2, {"x": 950_000_000}, "x", "outside"),
+    # > 0 as doubles, 0 once rounded to the wire's float32 (hypothesis found the first)
+    (3, {"param2": 2.5e-50}, "param2", "float32"),
+    (8, {"param2": 1e-46}, "param2", "float32"),
+    (6, {"param3": 1e-46}, "param3", "float32"),
+    (6, {"param1": 1e-46}, "param1", "float32"),
 ])
 def test_invalid_items_name_the_seq_and_the_field(seq, change, field, words):
     with pytest.raises(MissionItemError) as exc:
