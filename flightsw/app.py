@@ -260,7 +260,8 @@ class Plan(FlightPlan):
     config's onboard profile), then the built gain schedule (``schedule=False``: not
     loaded, the preflight checks it as an item of its own)."""
 
-    def __init__(self, a: Any, schedule: bool = True):
+    def __init__(self, a: Any, schedule: bool = True, create_out: bool = True):
+        self.create_out = create_out
         super().__init__(a)
         self.schedule_path, self.schedule = _load_schedule(a) if schedule else (None, None)
         self.duration = a.duration
@@ -397,7 +398,7 @@ def dry_run(a: Any, *, open_bus: Any = None, pwm_root: str | Path | None = None,
         print_check(c, stream)
 
     try:
-        plan = Plan(a, schedule=False)
+        plan = Plan(a, schedule=False, create_out=False)  # a dry run writes nothing
     except (ConfigError, UsageError) as exc:
         add(Check("config", False, str(exc)))
         print(f"{NAME}: dry run: FAIL (the config is refused; nothing was opened)",

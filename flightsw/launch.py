@@ -158,9 +158,22 @@ def seed(text: str) -> int:
     return int_range(0, 0xFFFFFFFF)(text)
 
 
-def out_dir(path: str, what: str = "--out") -> Path:
-    """Create the output folder now, so a bad path fails before anything starts."""
+def out_dir(path: str, what: str = "--out", create: bool = True) -> Path:
+    """Create the output folder now, so a bad path fails before anything starts.
+
+    ``create=False`` (a dry run, which writes nothing): only check that the folder
+    exists and is writable, or that its nearest existing parent would let it be made.
+    """
     p = Path(path)
+    if not create:
+        q = p
+        while not q.exists() and q != q.parent:
+            q = q.parent
+        if not q.is_dir():
+            raise UsageError(f"{what} {path}: {q} is not a folder")
+        if not os.access(q, os.W_OK):
+            raise UsageError(f"{what} {path}: folder {q} is not writable")
+        return p
     try:
         p.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -313,6 +326,8 @@ class FlightPlan:
         One line naming the argument, or the file and the key.
     """
 
+    create_out = True  # False: check the --out folder, do not make it (a dry run)
+
     def __init__(self, a: Any):
         from flightsw.commander import default_vehicle_config
         from flightsw.executive import load_executive_config
@@ -335,11 +350,11 @@ class FlightPlan:
         self.flightlog_cfg = load_flightlog_config(
             FLIGHTLOG_CONFIG, control_rate_hz=self.exe_cfg.base_rate_hz)
         self.hal_cfg = self.load_hal_config()
-        self.out = out_dir(a.out)
+        self.out = out_dir(a.out, create=self.create_out)
         self.log_dir = self.out / self.flightlog_cfg.subdir
         self.stats_path = Path(a.stats_json) if a.stats_json else \
             self.out / "executive_stats.json"
-        if not self.stats_path.parent.is_dir():
+        if a.stats_json and not self.stats_path.parent.is_dir():
             raise UsageError(f"--stats-json {a.stats_json}: no such folder "
                              f"{self.stats_path.parent}")
 

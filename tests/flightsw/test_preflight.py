@@ -146,6 +146,7 @@ def test_dry_run_passes_on_the_fakes_and_writes_nothing(tmp_path, schedule_file,
     # the PCA9685 was read (MODE1, PRE_SCALE at 0x40), never written; sysfs untouched
     assert bus.writes == [] and bus.reads == [(0x40, 0x00), (0x40, 0xFE)]
     assert tree_state(tmp_path / "sys") == before
+    assert not (tmp_path / "log").exists()  # the --out folder (the profile's) is not made
 
 
 def test_dry_run_names_each_failing_item(tmp_path, schedule_file, capsys):
