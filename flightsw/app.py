@@ -263,7 +263,8 @@ class Plan(FlightPlan):
     def __init__(self, a: Any, schedule: bool = True, create_out: bool = True):
         self.create_out = create_out
         super().__init__(a)
-        self.schedule_path, self.schedule = _load_schedule(a) if schedule else (None, None)
+        self.schedule_path, self.schedule = _load_schedule(a, self.airframe) if schedule \
+            else (None, None)
         self.duration = a.duration
         self.port = a.port
         self.onboard = self.binding in ONBOARD_BINDINGS
@@ -320,8 +321,11 @@ def _names_schedule_file(config: str) -> bool:
     return "schedule_file" in art._read_yaml(art.flight_config_path(config))
 
 
-def _load_schedule(a: Any) -> tuple[Path, Any]:
-    """The built gain schedule for this flight config, checked against its inputs."""
+def _load_schedule(a: Any, airframe: Any) -> tuple[Path, Any]:
+    """The built gain schedule for this flight config, checked against its inputs, and
+    the envelope check's lift table against the tables the schedule was designed on
+    (an onboard install's lift extract stands in for tables that are not there: it
+    must be cut from the same ones)."""
     from flightsw.control import artifact as art
 
     config = a.config
@@ -336,6 +340,11 @@ def _load_schedule(a: Any) -> tuple[Path, Any]:
         loaded = art.load_schedule_artifact(path, art.flight_schedule_spec(config).expect())
     except ValueError as exc:  # ScheduleError: one line with the rebuild command
         raise UsageError(str(exc)) from None
+    from flightsw.preflight import check_airframe_lift
+
+    lift = check_airframe_lift(airframe, loaded.provenance)
+    if not lift.ok:
+        raise UsageError(f"envelope check: {lift.detail}")
     return path, loaded.schedule
 
 

@@ -117,6 +117,21 @@ def check_lift_table(lift_path: str, lift_sha: str | None, schedule_tables_sha: 
     return Check(name, True, f"{lift_path}: the schedule's aero tables ({lift_sha[:12]})")
 
 
+def check_airframe_lift(airframe: Any, provenance: Any) -> Check:
+    """:func:`check_lift_table` for the lift table the airframe's envelope check reads
+    (:meth:`LiftTable.for_airframe`: on an onboard install, the packed extract stands
+    in for tables that are not there) against the schedule's provenance."""
+    from flightsw.mission_check import LiftTable
+
+    lift = LiftTable.for_airframe(airframe)
+    sha = lift.source_sha256
+    if sha is None:
+        from flightsw.control.artifact import sha256_file
+
+        sha = sha256_file(Path(lift.path))
+    return check_lift_table(lift.path, sha, provenance.inputs.get("aero_tables"))
+
+
 def _bus_name(bus: int) -> str:
     return f"/dev/i2c-{bus}"
 
@@ -554,7 +569,6 @@ def run_checks(a: Any, *, open_bus: Callable[[int], Any] | None = None,
     ``open_bus``, ``pwm_root``, ``nav_source`` and ``gcs_sock`` replace the real
     I2C bus, sysfs root, nav input and link socket (tests)."""
     from flightsw import app
-    from flightsw.mission_check import LiftTable
 
     out: list[Check] = []
 
@@ -577,13 +591,7 @@ def run_checks(a: Any, *, open_bus: Callable[[int], Any] | None = None,
         add(c)
     if loaded is not None:
         add(check_schedule_stable(loaded.schedule, plan.vehicle.prearm.schedule_max_cl_real))
-        lift = LiftTable.for_airframe(plan.airframe)
-        sha = lift.source_sha256
-        if sha is None:
-            from flightsw.control.artifact import sha256_file
-
-            sha = sha256_file(Path(lift.path))
-        add(check_lift_table(lift.path, sha, loaded.provenance.inputs.get("aero_tables")))
+        add(check_airframe_lift(plan.airframe, loaded.provenance))
     for c in interface_checks(plan, open_bus=open_bus, pwm_root=pwm_root):
         add(c)
     if plan.binding == "hardware":

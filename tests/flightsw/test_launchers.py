@@ -743,7 +743,7 @@ def designed_schedule(monkeypatch):
     """flightsw run with the schedule designed (cached) here instead of a built file:
     the file's own checks are the schedule command's tests."""
     monkeypatch.setattr(run_app, "_load_schedule",
-                        lambda a: (Path("designed in this test"), None))
+                        lambda a, airframe: (Path("designed in this test"), None))
 
 
 @SLOW

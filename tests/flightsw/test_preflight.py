@@ -444,3 +444,19 @@ def test_preflight_reads_the_nav_of_a_mavlink_autopilot(tmp_path, schedule_file)
     assert by["nav_fresh"].ok, by["nav_fresh"]
     # Mach 140 m/s over the ISA speed of sound at 5000 m (320.5 m/s): 0.437
     assert by["nav_envelope"].ok and "Mach 0.437, 5000 m" in by["nav_envelope"].detail
+
+
+def test_the_airframe_lift_item_follows_the_tables_an_extract_was_cut_from(tmp_path):
+    # flightsw run and the preflight refuse a lift table (onboard: the packed extract
+    # standing in for the absent tables) cut from tables other than the schedule's
+    from flightsw.control.artifact import sha256_file
+    from flightsw.mission_check import simulator_tables_path, write_lift_extract
+
+    tables = simulator_tables_path()
+    extract = write_lift_extract(tables, tmp_path / "lift_table.npz")
+    airframe = SimpleNamespace(aero_tables=str(extract))
+    sha = sha256_file(tables)
+    c = preflight.check_airframe_lift(airframe, SimpleNamespace(inputs={"aero_tables": sha}))
+    assert c.ok and str(extract) in c.detail
+    c = preflight.check_airframe_lift(airframe, SimpleNamespace(inputs={"aero_tables": "c" * 64}))
+    assert not c.ok and "the schedule was designed on cccccccccccc" in c.detail
