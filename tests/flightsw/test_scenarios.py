@@ -130,9 +130,10 @@ def test_thesis_pseudo_inverse_settles_more_slowly_than_force_input():
 
 
 def test_online_redesign_during_the_descent_keeps_the_target():
-    # 5000 -> 1000 m: the condition moves by 250 m sixteen times; each re-design
-    # runs in a worker process and takes over 0.4 s of sim time later
-    m = _fly("descent-10", resolve=True)
+    # 15 s level, then 5000 -> 2300 m in 270 s (the descent's first 2700 m; the whole
+    # descent is the test above): the condition moves by 250 m eleven times; each
+    # re-design runs in a worker process and takes over 0.4 s of sim time later
+    m = _fly("descent-10", resolve=True, duration_s=285.0)
     assert m["online_redesigns"] >= 10
     assert m["max_alt_error_m"] < 2.0
     assert m["limit_violations"] == 0
