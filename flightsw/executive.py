@@ -525,11 +525,31 @@ class Executive:
         if k >= self._next_due[cg.name]:
             self._advance_due(cg, k)
             if self.chain_ok:
+                # _run_task inlined for the chain (the same clock readings and
+                # bookkeeping, without a call per task); a fault goes through it
+                perf = hal.perf_counter
                 total = 0.0
                 for task in self.chain:
-                    if not self._run_task(task, t, tick, True):
+                    if task.state != OK:
                         break
-                    total += task.last_s
+                    task.running = True
+                    p0 = perf()
+                    try:
+                        task.fn(t)  # type: ignore[misc]
+                    except Exception as exc:  # noqa: BLE001 - isolating any task fault
+                        self._task_failed(task, exc, t, p0, True)
+                        break
+                    dt = perf() - p0
+                    task.running = False
+                    task.last_s = dt
+                    task.hist.add(dt)
+                    task.last_ok_tick = tick
+                    if dt > task.spec.budget_s:
+                        if not self._overrun(task, t, True):
+                            break
+                    else:
+                        task.consecutive_overruns = 0
+                    total += dt
                 else:
                     self.chain_hist.add(total)
             else:
@@ -614,9 +634,7 @@ class Executive:
         try:
             task.fn(t)  # type: ignore[misc]
         except Exception as exc:  # noqa: BLE001 - isolating any task fault is the point
-            task.running = False
-            task.hist.add(hal.perf_counter() - p0)
-            self._task_error(task, exc, t, in_chain)
+            self._task_failed(task, exc, t, p0, in_chain)
             return False
         dt = hal.perf_counter() - p0
         task.running = False
@@ -624,15 +642,25 @@ class Executive:
         task.hist.add(dt)
         task.last_ok_tick = tick
         if dt > task.spec.budget_s:
-            task.overruns += 1
-            self.overruns += 1
-            task.consecutive_overruns += 1
-            lim = task.spec.overrun_limit
-            if lim and task.consecutive_overruns >= lim:
-                self._isolate(task, t, in_chain, "overrun", None)
-                return False
-        else:
-            task.consecutive_overruns = 0
+            return self._overrun(task, t, in_chain)
+        task.consecutive_overruns = 0
+        return True
+
+    def _task_failed(self, task: Task, exc: BaseException, t: float, p0: float,
+                     in_chain: bool) -> None:
+        task.running = False
+        task.hist.add(self.hal.perf_counter() - p0)
+        self._task_error(task, exc, t, in_chain)
+
+    def _overrun(self, task: Task, t: float, in_chain: bool) -> bool:
+        """A run over its budget: counted; False when it isolates the task."""
+        task.overruns += 1
+        self.overruns += 1
+        task.consecutive_overruns += 1
+        lim = task.spec.overrun_limit
+        if lim and task.consecutive_overruns >= lim:
+            self._isolate(task, t, in_chain, "overrun", None)
+            return False
         return True
 
     def _task_error(self, task: Task, exc: BaseException, t: float, in_chain: bool) -> None:

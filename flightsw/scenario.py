@@ -303,29 +303,39 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
     log_sat = np.zeros(n, dtype=bool)
     log_flap = np.zeros(n)  # flap command minus its scheduled trim (the secondary use)
     nav = sim.nav  # what the simulator did (the chain's own nav is in the record)
+    # views made once: the simulator's nav and the app's record are filled in place
+    nav_surf = nav[NAV_ACT][:4]
+    rec = app.rec  # the tick's record, as published
+    r_nav = rec["nav"]
+    r_x = r_nav[NAV_X]
+    r_ref, r_unmet, r_sat = rec["x_ref"], rec["unmet"], rec["saturated"]
+    r_cmd, r_trim = rec["u_cmd"], rec["u_trim"]
+    flap = arch != "thesis-force"
+    isfinite = math.isfinite
     exe.start()
     for k in range(n + 1):
         exe.tick()
         if k > 0:
-            log_surf[k - 1] = nav[NAV_ACT][:4]
+            log_surf[k - 1] = nav_surf
             log_thrust[k - 1] = nav[NAV_THRUST]
             log_alpha[k - 1] = nav[NAV_ALPHA]
             # departed: the state diverged, or the HAL latched its outputs at
-            # failsafe (a non-finite command: the chain diverged first)
-            if (not np.all(np.isfinite(nav)) or nav[NAV_ALT] < 0 or hal.faulted
-                    or sim_hal.faulted):
+            # failsafe (a non-finite command: the chain diverged first). A
+            # finite sum has only finite terms; else each is checked (an
+            # overflowing sum of finite values is not a departure)
+            if ((not isfinite(nav.sum()) and not np.all(np.isfinite(nav)))
+                    or nav[NAV_ALT] < 0 or hal.faulted or sim_hal.faulted):
                 n = k
                 break
         if k == n:
             break
-        r = app.rec  # the tick's record, as published
-        log_t[k] = r["nav"][NAV_T]
-        log_x[k] = r["nav"][NAV_X]
-        log_ref[k] = r["x_ref"]
-        log_unmet[k] = r["unmet"]
-        log_sat[k] = r["saturated"]
-        if arch != "thesis-force":
-            log_flap[k] = r["u_cmd"][3] - r["u_trim"][3]
+        log_t[k] = r_nav[NAV_T]
+        log_x[k] = r_x
+        log_ref[k] = r_ref
+        log_unmet[k] = r_unmet
+        log_sat[k] = r_sat
+        if flap:
+            log_flap[k] = r_cmd[3] - r_trim[3]
     exe.shutdown()
     app.close()
     log = {"t": log_t[:n], "x": log_x[:n], "ref": log_ref[:n], "surfaces": log_surf[:n],

@@ -273,6 +273,7 @@ class FlightApp:
         self.log_cfg = flcfg
         self.ring = RecordRing(flcfg.ring_capacity)
         self.rec = new_record(self.ring.dtype)
+        self._rec_writer = _RecordWriter(self.rec)
         self._tick = 0
         self._exe = None
         self.latest = new_record(self.ring.dtype)  # telemetry's copy of the newest record
@@ -714,39 +715,31 @@ class FlightApp:
         self._publish(t)
 
     def _publish(self, t: float) -> None:
-        r = self.rec
         ctrl = self.chain.ctrl
         hal = self.hal
-        r["tick"] = self._tick
-        r["t"] = t
-        r["t_mission"] = self.t_mission
-        r["nav"] = self.nav
-        r["nav_age_s"] = hal.nav_age_s()
-        r["x_ref"] = self.chain.x_ref
-        r["u_cmd"] = ctrl.u_cmd
-        r["u_out"] = hal.outputs
-        r["u_trim"] = ctrl.u_trim
-        r["unmet"] = ctrl.unmet
-        r["mode"] = self._status.mode
-        r["armed"] = self._status.armed
-        r["saturated"] = ctrl.saturated
-        r["nav_status"] = self.gate.status
-        # the mission leg guidance flies (-1: not flying the mission)
-        r["leg"] = (self._guide_ff[FF_LEG] + self._leg_offset
-                    if self._status.mode == Mode.MISSION else -1)
-        r["mission_done"] = self._mission_done_sent  # until the next mission start
-        r["health"] = self.health_word
-        r["failsafe_flags"] = self.failsafe.active
-        r["failsafe"] = self._fs_level
-        r["stuck"] = self.chain_stuck_mask()
-        r["prearm_ok"] = self._status.armed or self.prearm_ok
+        st = self._status
+        mode = st.mode
+        w = self._rec_writer
+        np.copyto(w.nav, self.nav)
+        np.copyto(w.x_ref, self.chain.x_ref)
+        np.copyto(w.u_cmd, ctrl.u_cmd)
+        np.copyto(w.u_out, hal.outputs)
+        np.copyto(w.u_trim, ctrl.u_trim)
+        np.copyto(w.unmet, ctrl.unmet)
         exe = self._exe
-        if exe is not None:
-            r["slips"] = exe.slips
-            r["overruns"] = exe.overruns
-            r["events"] = exe.event_count
+        # the mission leg guidance flies (-1: not flying the mission); the
+        # record's int16 takes the float leg truncated, as numpy's cast does
+        leg = (int(self._guide_ff[FF_LEG] + self._leg_offset) if mode == Mode.MISSION
+               else -1)
+        w.pack(self._tick, t, self.t_mission, hal.nav_age_s(), self.health_word,
+               exe.slips if exe is not None else 0,
+               exe.overruns if exe is not None else 0,
+               exe.event_count if exe is not None else 0,
+               leg, self.failsafe.active, mode, st.armed, self.gate.status,
+               ctrl.saturated, self._mission_done_sent,  # until the next mission start
+               self._fs_level, self.chain_stuck_mask(), st.armed or self.prearm_ok)
         self._tick += 1
-        self.ring.publish(r)
+        self.ring.publish(self.rec)
 
     def telemetry(self, t: float) -> None:
         # the newest complete record: what the ground link reports
@@ -812,6 +805,61 @@ class FlightApp:
         exe.bind("telemetry", self.telemetry)
         exe.bind("flight_log", self.flight_log)
         exe.bind("health_report", self.health_report)
+
+
+class _RecordWriter:
+    """Fills the vehicle's record in place with few calls per tick.
+
+    The array fields through views made once (``np.copyto``); the scalar
+    fields with one ``struct.pack_into`` per run of adjacent fields, at the
+    offsets of the record's dtype (:data:`flightsw.record.RECORD_DTYPE`,
+    little-endian and packed): the bytes are those numpy's field by field
+    assignment writes (floats exact, integers in range, bools 0 or 1).
+    """
+
+    _HEAD = ("tick", "t", "t_mission")
+    _TAIL = ("health", "slips", "overruns", "events", "leg", "failsafe_flags", "mode",
+             "armed", "nav_status", "saturated", "mission_done", "failsafe", "stuck",
+             "prearm_ok")
+    #: struct codes of the tail; '?' for the bool fields (truthiness, 0 or 1)
+    _TAIL_CODES = "IIIIhHB?B??BB?"
+
+    def __init__(self, rec: np.ndarray):
+        import struct
+
+        dt = rec.dtype
+        self.rec = rec
+        self.nav = rec["nav"]
+        self.x_ref = rec["x_ref"]
+        self.u_cmd = rec["u_cmd"]
+        self.u_out = rec["u_out"]
+        self.u_trim = rec["u_trim"]
+        self.unmet = rec["unmet"]
+        self._buf = rec.reshape(1).view(np.uint8)
+
+        def run(names: tuple[str, ...], codes: str) -> tuple[struct.Struct, int]:
+            off = dt.fields[names[0]][1]
+            end = off
+            for n, c in zip(names, codes, strict=True):
+                f = dt.fields[n]
+                if f[1] != end or f[0].itemsize != struct.calcsize("<" + c):
+                    raise AssertionError(f"record field {n}: not where the writer packs it")
+                end += f[0].itemsize
+            return struct.Struct("<" + codes), off
+
+        self._head, self._head_off = run(self._HEAD, "qdd")
+        self._age, self._age_off = run(("nav_age_s",), "d")
+        self._tail, self._tail_off = run(self._TAIL, self._TAIL_CODES)
+
+    def pack(self, tick, t, t_mission, nav_age, health, slips, overruns, events, leg,
+             fs_flags, mode, armed, nav_status, saturated, mission_done, fs_level, stuck,
+             prearm_ok) -> None:
+        b = self._buf
+        self._head.pack_into(b, self._head_off, tick, t, t_mission)
+        self._age.pack_into(b, self._age_off, nav_age)
+        self._tail.pack_into(b, self._tail_off, health, slips, overruns, events, leg,
+                             fs_flags, mode, armed, nav_status, saturated, mission_done,
+                             fs_level, stuck, prearm_ok)
 
 
 def _jsonable(o):
