@@ -483,6 +483,11 @@ def _eval_segment(seg: np.ndarray, tau: float, V: float, out: np.ndarray) -> Non
     ``out[:4] = h, psi, north, east``. Blend segments integrate the horizontal
     velocity by Gauss-Legendre quadrature over [0, tau].
     """
+    out[0], out[1], out[2], out[3] = _segment_at(seg, tau, V)
+
+
+def _segment_at(seg, tau: float, V: float) -> tuple[float, float, float, float]:
+    """:func:`_eval_segment`'s ``(h, psi, north, east)`` as numbers (no array per tick)."""
     dur, h0, r0, r1 = seg[_DUR], seg[_H0], seg[_R0], seg[_R1]
     psi0, w0, w1 = seg[_PSI0], seg[_W0], seg[_W1]
     if r0 == r1 and w0 == w1:  # constant rates: closed form
@@ -522,10 +527,7 @@ def _eval_segment(seg: np.ndarray, tau: float, V: float, out: np.ndarray) -> Non
             dy += wk * vh * sin(pk)
         dx *= half
         dy *= half
-    out[0] = h
-    out[1] = psi
-    out[2] = seg[_X0] + dx
-    out[3] = seg[_Y0] + dy
+    return h, psi, seg[_X0] + dx, seg[_Y0] + dy
 
 
 # --------------------------------------------------------------------------- guidance
@@ -920,9 +922,7 @@ class Guidance:
             hddd = dr * s2 / (dur * dur)
             w = w0 + dw * s
             wdot = dw * s1 / dur
-        pos = self._pos
-        _eval_segment(seg, tau, V, pos)
-        h, chi = pos[0], pos[1]
+        h, chi, pos_n, pos_e = _segment_at(seg, tau, V)
 
         gamma = math.asin(hdot / V)
         cg = math.cos(gamma)
@@ -960,8 +960,8 @@ class Guidance:
         r = -gamma_dot * sphi + w * cth * cphi
 
         x = self.x_ref
-        x[0] = pos[2]
-        x[1] = pos[3]
+        x[0] = pos_n
+        x[1] = pos_e
         x[2] = -h
         x[3] = V * ca
         x[4] = 0.0

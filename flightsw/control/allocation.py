@@ -360,6 +360,19 @@ def _abs_max(x: np.ndarray) -> float:
 
 
 @njit
+def _clip(x, lo, hi, out):
+    """``np.clip(x, lo, hi, out=out)`` elementwise as numpy does it: NaN passes,
+    ``max`` then ``min`` taking the bound unless ``x`` is strictly inside."""
+    for i in range(x.shape[0]):
+        v = x[i]
+        if not (v != v or v > lo[i]):
+            v = lo[i]
+        if not (v != v or v < hi[i]):
+            v = hi[i]
+        out[i] = v
+
+
+@njit
 def _bind_flags(bind, from_rate, saturated, rate_limited):
     """Saturated / rate-limited masks from the binding bounds of the WLS solve."""
     for i in range(bind.shape[0]):
@@ -615,6 +628,7 @@ class _AllocatorBase:
         self.B = np.zeros((m, n))
         self.u0 = cfg.u_pref.copy()  # operating point (trim); default the preferred command
         self._Bu0 = np.zeros(m)
+        self._bu0_stale = False  # B or u0 changed since _Bu0 = B u0 was formed
         self._u_last = np.clip(cfg.u_pref, cfg.pos_min, cfg.pos_max)
         self._tau = np.zeros(m)
         self._from_rate = np.zeros(n, dtype=np.int64)
@@ -663,7 +677,7 @@ class _AllocatorBase:
         if B.shape != self.B.shape or not _all_finite_2d(B):
             return False
         self.B[:] = B
-        np.dot(self.B, self.u0, out=self._Bu0)
+        self._bu0_stale = True  # B u0 formed when next needed (u0 is often set next)
         self._effectiveness_changed()
         return True
 
@@ -672,8 +686,15 @@ class _AllocatorBase:
         if u0.shape != self.u0.shape or not _all_finite(u0):
             return False
         self.u0[:] = u0
-        np.dot(self.B, self.u0, out=self._Bu0)
+        self._bu0_stale = True
         return True
+
+    def _bu0(self) -> np.ndarray:
+        """``B u0`` of the current B and u0 (formed once after either changed)."""
+        if self._bu0_stale:
+            np.dot(self.B, self.u0, out=self._Bu0)
+            self._bu0_stale = False
+        return self._Bu0
 
     def _effectiveness_changed(self) -> None:
         pass
@@ -706,16 +727,16 @@ class _AllocatorBase:
 
     def _hold(self) -> AllocationResult:
         res = self.result
-        np.clip(self._uprev, res.lo, res.hi, out=res.u)
+        _clip(self._uprev, res.lo, res.hi, res.u)
         res.tau[:] = 0.0
         self._finish(rejected=True)
         return res
 
     def _finish(self, rejected: bool = False) -> None:
         res = self.result
-        np.clip(res.u, res.lo, res.hi, out=res.u)  # exact containment, whatever happened
+        _clip(res.u, res.lo, res.hi, res.u)  # exact containment, whatever happened
         np.dot(self.B, res.u, out=res.achieved)
-        res.achieved -= self._Bu0
+        res.achieved -= self._bu0()
         if rejected:
             res.unmet[:] = 0.0
             res.saturated[:] = False
@@ -770,8 +791,8 @@ class PseudoInverseAllocator(_AllocatorBase):
             res.rate_limited[i] = sat and bool(self._from_rate[i] & (1 if below else 2))
         self._finish()
         res.iterations = 0
-        tol = self.config.tolerance * (1.0 + float(np.abs(self._tau).max()))
-        res.status = STATUS_UNMET if float(np.abs(res.unmet).max()) > tol else STATUS_OK
+        tol = self.config.tolerance * (1.0 + _abs_max(self._tau))
+        res.status = STATUS_UNMET if _abs_max(res.unmet) > tol else STATUS_OK
         return res
 
 
@@ -869,7 +890,7 @@ class ConstrainedAllocator(_AllocatorBase):
     def _solve(self, pref: np.ndarray) -> AllocationResult:
         cfg, res = self.config, self.result
         self._x[:] = self._uprev  # warm start: the last command, working set from last tick
-        it = _allocate_wls(self.B, self._Bu0, self._tau, cfg.axis_weight, self._row_level,
+        it = _allocate_wls(self.B, self._bu0(), self._tau, cfg.axis_weight, self._row_level,
                            self._n_levels, self._Wu2, pref, cfg.regularization,
                            cfg.preserve_weight, res.lo, res.hi, self._lo_w, self._hi_w,
                            self._x, self._state,

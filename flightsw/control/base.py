@@ -199,10 +199,9 @@ class ControllerBase:
 
     # ------------------------------------------------------------- the parts
     def _lookup(self, alt: float, mach: float) -> None:
-        self.s.lookup(alt, mach, self._Ks, self.x_trim, self.u_trim, self.tau_trim,
-                      self.B_act)
-        if not self.redesigned:
-            self.K[:] = self._Ks
+        # the scheduled gain straight into K, unless a re-design's gain flies
+        self.s.lookup(alt, mach, self._Ks if self.redesigned else self.K, self.x_trim,
+                      self.u_trim, self.tau_trim, self.B_act)
 
     def _path_error(self, x: np.ndarray, x_ref: np.ndarray) -> None:
         e = self.e

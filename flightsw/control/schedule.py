@@ -16,6 +16,7 @@ built file with its provenance :mod:`flightsw.control.artifact`.
 from __future__ import annotations
 
 import json
+from bisect import bisect_left
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -82,25 +83,71 @@ class GainSchedule:
 
     # ------------------------------------------------------------------ lookup
     def _weights(self, alt: float, mach: float):
-        i, fa = _bracket(self.alts, alt)
-        j, fm = _bracket(self.machs, mach)
+        c = self._scratch.get("grid")
+        if c is None or c[0] is not self.alts or c[1] is not self.machs:
+            c = self._scratch["grid"] = (self.alts, self.machs, self.alts.tolist(),
+                                         self.machs.tolist())
+        i, fa = _bracket_list(c[2], self.alts, alt)
+        j, fm = _bracket_list(c[3], self.machs, mach)
         return i, j, fa, fm
+
+    def _packed(self) -> tuple:
+        """Every scheduled quantity of a grid point in one row (made once, checked
+        against the arrays' identity): ``(P (na, nm, L), views of the blended row
+        shaped as each quantity, the row, a scratch row)``."""
+        srcs = (self.K, self.x_trim, self.u_trim, self.tau_trim, self.B_act)
+        c = self._scratch.get("packed")
+        if c is not None and all(a is b for a, b in zip(c[0], srcs, strict=True)):
+            return c[1]
+        na, nm = self.K.shape[:2]
+        spans, o = [], 0
+        for a in srcs:
+            w = int(np.prod(a.shape[2:], dtype=np.int64))
+            spans.append((o, o + w))
+            o += w
+        P = np.empty((na, nm, o))
+        for a, (lo, hi) in zip(srcs, spans, strict=True):
+            P[:, :, lo:hi] = a.reshape(na, nm, hi - lo)
+        row = np.empty(o)
+        views = tuple(row[lo:hi].reshape(a.shape[2:]) for a, (lo, hi) in
+                      zip(srcs, spans, strict=True))
+        packed = (P, views, row, np.empty(o))
+        self._scratch["packed"] = (srcs, packed)
+        return packed
 
     def lookup(self, alt: float, mach: float, K_out, x_out, u_out, tau_out, bact_out) -> None:
         """Bilinear interpolation of every scheduled quantity into the outputs.
 
-        Per tick: the products go through scratch arrays kept per shape, so
-        nothing is allocated after the first call.
+        Per tick: the quantities of a grid point are packed in one row, blended
+        at once into a scratch row kept with the schedule and copied out, so
+        nothing is allocated after the first call. Every element is
+        ``((a w00 + b w01) + c w10) + d w11``, as blending each array on its
+        own gives.
         """
         i, j, fa, fm = self._weights(alt, mach)
-        for arr, out in ((self.K, K_out), (self.x_trim, x_out), (self.u_trim, u_out),
-                         (self.tau_trim, tau_out), (self.B_act, bact_out)):
-            self._blend(arr, i, j, fa, fm, out)
+        P, v, row, tmp = self._packed()
+        _blend_row(P, i, j, fa, fm, row, tmp)
+        np.copyto(K_out, v[0])
+        np.copyto(x_out, v[1])
+        np.copyto(u_out, v[2])
+        np.copyto(tau_out, v[3])
+        np.copyto(bact_out, v[4])
 
     def lookup_flap_curve(self, alt: float, mach: float, out: np.ndarray) -> None:
         """Bilinear interpolation of the flap's load curve ``D_flap`` (nf, 6) into ``out``."""
         i, j, fa, fm = self._weights(alt, mach)
-        self._blend(self.D_flap, i, j, fa, fm, out)
+        c = self._scratch.get("flap")
+        if c is None or c[0] is not self.D_flap:
+            na, nm = self.D_flap.shape[:2]
+            c = self._scratch["flap"] = (self.D_flap,
+                                         np.ascontiguousarray(self.D_flap.reshape(na, nm, -1)),
+                                         np.empty(out.size))
+        if out.flags.c_contiguous and out.dtype == np.float64:
+            _blend_row(c[1], i, j, fa, fm, out.reshape(-1), c[2])
+        else:
+            flat = np.empty(out.size)
+            _blend_row(c[1], i, j, fa, fm, flat, c[2])
+            out[...] = flat.reshape(out.shape)
 
     def _blend(self, arr: np.ndarray, i: int, j: int, fa: float, fm: float,
                out: np.ndarray) -> None:
@@ -166,3 +213,66 @@ def _bracket(grid: np.ndarray, x: float) -> tuple[int, float]:
         return n - 2, 1.0
     i = int(np.searchsorted(grid, x) - 1)
     return i, float((x - grid[i]) / (grid[i + 1] - grid[i]))
+
+
+def _bracket_list(g: list[float], grid: np.ndarray, x: float) -> tuple[int, float]:
+    """:func:`_bracket` on the grid as a list of floats (no numpy call per tick).
+
+    The same cell and fraction: ``bisect_left`` is ``searchsorted``'s left
+    side for a number, and the fraction is the same double arithmetic. A NaN
+    goes through :func:`_bracket` as before.
+    """
+    n = len(g)
+    if n == 1:
+        return 0, 0.0
+    if x != x:
+        return _bracket(grid, x)
+    if x <= g[0]:
+        return 0, 0.0
+    if x >= g[-1]:
+        return n - 2, 1.0
+    i = bisect_left(g, x) - 1
+    return i, float((x - g[i]) / (g[i + 1] - g[i]))
+
+
+def _blend_row_np(P: np.ndarray, i: int, j: int, fa: float, fm: float, out: np.ndarray,
+                  tmp: np.ndarray) -> None:
+    # a grid of one value in a direction: its neighbour is itself (weight 0)
+    i1 = i + 1 if i + 1 < P.shape[0] else i
+    j1 = j + 1 if j + 1 < P.shape[1] else j
+    np.multiply(P[i, j], (1 - fa) * (1 - fm), out=out)
+    np.multiply(P[i, j1], (1 - fa) * fm, out=tmp)
+    out += tmp
+    np.multiply(P[i1, j], fa * (1 - fm), out=tmp)
+    out += tmp
+    np.multiply(P[i1, j1], fa * fm, out=tmp)
+    out += tmp
+
+
+def _blend_row_jit():
+    from src_common.jit import HAVE_NUMBA, njit
+
+    if not HAVE_NUMBA:
+        return _blend_row_np
+
+    @njit
+    def blend(P, i, j, fa, fm, out, tmp):
+        # the numpy version's operations, element by element, in its order
+        i1 = i + 1 if i + 1 < P.shape[0] else i
+        j1 = j + 1 if j + 1 < P.shape[1] else j
+        w00 = (1 - fa) * (1 - fm)
+        w01 = (1 - fa) * fm
+        w10 = fa * (1 - fm)
+        w11 = fa * fm
+        for k in range(out.shape[0]):
+            v = P[i, j, k] * w00
+            v = v + P[i, j1, k] * w01
+            v = v + P[i1, j, k] * w10
+            out[k] = v + P[i1, j1, k] * w11
+
+    return blend
+
+
+#: ``out = P[i,j] w00 + P[i,j1] w01 + P[i1,j] w10 + P[i1,j1] w11`` (a compiled loop
+#: with numba, else numpy; the same operations in the same order either way)
+_blend_row = _blend_row_jit()
