@@ -214,7 +214,8 @@ class _Hist:
 
     def __init__(self, edges: np.ndarray):
         self.edges = edges  # upper edges; the last bin is overflow
-        self.counts = np.zeros(edges.shape[0], dtype=np.int64)
+        # a list of ints: an increment per task run is a list store, not a numpy item
+        self.counts = [0] * edges.shape[0]
         self.n = 0
         self.sum = 0.0
         self.max = 0.0

@@ -91,14 +91,14 @@ class ControlChain:
         self.sched = sched
         self.arch = sched.arch
         self.mission = mission
-        kb = (np.zeros_like(sched.K[0, 0]), np.zeros(12), np.zeros(5), np.zeros(6),
-              np.zeros((6, 4)))
+        xt = np.zeros(12)
 
         def alpha_of(v: float, h: float, gamma: float, bank: float) -> float:
-            # trim angle of attack from the schedule (guidance turns it into pitch)
+            # trim angle of attack from the schedule (guidance turns it into pitch);
+            # the trim state alone, interpolated as the full lookup does it
             _, _, _, a = isa(h)
-            sched.lookup(h, v / a, *kb)
-            return math.atan2(kb[1][5], kb[1][3])
+            sched.lookup_trim_state(h, v / a, xt)
+            return math.atan2(xt[5], xt[3])
 
         self.guidance = Guidance(mission, trim=alpha_of)
         self.ctrl = make_controller(sched, airframe, trim_feedforward)

@@ -85,20 +85,29 @@ class GainSchedule:
     def _weights(self, alt: float, mach: float):
         c = self._scratch.get("grid")
         if c is None or c[0] is not self.alts or c[1] is not self.machs:
-            c = self._scratch["grid"] = (self.alts, self.machs, self.alts.tolist(),
-                                         self.machs.tolist())
+            c = self._scratch["grid"] = [self.alts, self.machs, self.alts.tolist(),
+                                         self.machs.tolist(), (None, None, None)]
+        else:
+            last = c[4]  # one object, replaced whole: (alt, mach, weights)
+            if alt == last[0] and mach == last[1]:
+                return last[2]  # the same condition as the last lookup (the flap curve's)
         i, fa = _bracket_list(c[2], self.alts, alt)
         j, fm = _bracket_list(c[3], self.machs, mach)
-        return i, j, fa, fm
+        w = (i, j, fa, fm)
+        c[4] = (alt, mach, w)
+        return w
 
     def _packed(self) -> tuple:
         """Every scheduled quantity of a grid point in one row (made once, checked
         against the arrays' identity): ``(P (na, nm, L), views of the blended row
         shaped as each quantity, the row, a scratch row)``."""
-        srcs = (self.K, self.x_trim, self.u_trim, self.tau_trim, self.B_act)
         c = self._scratch.get("packed")
-        if c is not None and all(a is b for a, b in zip(c[0], srcs, strict=True)):
-            return c[1]
+        if c is not None:
+            s = c[0]
+            if (s[0] is self.K and s[1] is self.x_trim and s[2] is self.u_trim
+                    and s[3] is self.tau_trim and s[4] is self.B_act):
+                return c[1]
+        srcs = (self.K, self.x_trim, self.u_trim, self.tau_trim, self.B_act)
         na, nm = self.K.shape[:2]
         spans, o = [], 0
         for a in srcs:
@@ -112,7 +121,7 @@ class GainSchedule:
         views = tuple(row[lo:hi].reshape(a.shape[2:]) for a, (lo, hi) in
                       zip(srcs, spans, strict=True))
         packed = (P, views, row, np.empty(o))
-        self._scratch["packed"] = (srcs, packed)
+        self._scratch["packed"] = (srcs, packed, spans[1])
         return packed
 
     def lookup(self, alt: float, mach: float, K_out, x_out, u_out, tau_out, bact_out) -> None:
@@ -132,6 +141,14 @@ class GainSchedule:
         np.copyto(u_out, v[2])
         np.copyto(tau_out, v[3])
         np.copyto(bact_out, v[4])
+
+    def lookup_trim_state(self, alt: float, mach: float, x_out: np.ndarray) -> None:
+        """The trim state (12) alone, as :meth:`lookup` interpolates it (bit for bit)."""
+        i, j, fa, fm = self._weights(alt, mach)
+        P, v, row, tmp = self._packed()
+        lo = self._scratch["packed"][2]
+        _blend_span(P, i, j, fa, fm, row, lo[0], lo[1])
+        np.copyto(x_out, v[1])
 
     def lookup_flap_curve(self, alt: float, mach: float, out: np.ndarray) -> None:
         """Bilinear interpolation of the flap's load curve ``D_flap`` (nf, 6) into ``out``."""
@@ -276,3 +293,41 @@ def _blend_row_jit():
 #: ``out = P[i,j] w00 + P[i,j1] w01 + P[i1,j] w10 + P[i1,j1] w11`` (a compiled loop
 #: with numba, else numpy; the same operations in the same order either way)
 _blend_row = _blend_row_jit()
+
+
+def _blend_span_np(P: np.ndarray, i: int, j: int, fa: float, fm: float, out: np.ndarray,
+                   k0: int, k1: int) -> None:
+    i1 = i + 1 if i + 1 < P.shape[0] else i
+    j1 = j + 1 if j + 1 < P.shape[1] else j
+    o = out[k0:k1]
+    np.multiply(P[i, j, k0:k1], (1 - fa) * (1 - fm), out=o)
+    o += P[i, j1, k0:k1] * ((1 - fa) * fm)
+    o += P[i1, j, k0:k1] * (fa * (1 - fm))
+    o += P[i1, j1, k0:k1] * (fa * fm)
+
+
+def _blend_span_jit():
+    from src_common.jit import HAVE_NUMBA, njit
+
+    if not HAVE_NUMBA:
+        return _blend_span_np
+
+    @njit
+    def blend(P, i, j, fa, fm, out, k0, k1):
+        i1 = i + 1 if i + 1 < P.shape[0] else i
+        j1 = j + 1 if j + 1 < P.shape[1] else j
+        w00 = (1 - fa) * (1 - fm)
+        w01 = (1 - fa) * fm
+        w10 = fa * (1 - fm)
+        w11 = fa * fm
+        for k in range(k0, k1):
+            v = P[i, j, k] * w00
+            v = v + P[i, j1, k] * w01
+            v = v + P[i1, j, k] * w10
+            out[k] = v + P[i1, j1, k] * w11
+
+    return blend
+
+
+#: :data:`_blend_row` over ``out[k0:k1]`` only
+_blend_span = _blend_span_jit()
