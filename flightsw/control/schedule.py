@@ -147,7 +147,7 @@ class GainSchedule:
         i, j, fa, fm = self._weights(alt, mach)
         P, v, row, tmp = self._packed()
         lo = self._scratch["packed"][2]
-        _blend_span(P, i, j, fa, fm, row, lo[0], lo[1])
+        _blend_span(P, i, j, fa, fm, row, lo[0], lo[1], tmp)
         np.copyto(x_out, v[1])
 
     def lookup_flap_curve(self, alt: float, mach: float, out: np.ndarray) -> None:
@@ -296,14 +296,8 @@ _blend_row = _blend_row_jit()
 
 
 def _blend_span_np(P: np.ndarray, i: int, j: int, fa: float, fm: float, out: np.ndarray,
-                   k0: int, k1: int) -> None:
-    i1 = i + 1 if i + 1 < P.shape[0] else i
-    j1 = j + 1 if j + 1 < P.shape[1] else j
-    o = out[k0:k1]
-    np.multiply(P[i, j, k0:k1], (1 - fa) * (1 - fm), out=o)
-    o += P[i, j1, k0:k1] * ((1 - fa) * fm)
-    o += P[i1, j, k0:k1] * (fa * (1 - fm))
-    o += P[i1, j1, k0:k1] * (fa * fm)
+                   k0: int, k1: int, tmp: np.ndarray) -> None:
+    _blend_row_np(P[:, :, k0:k1], i, j, fa, fm, out[k0:k1], tmp[k0:k1])
 
 
 def _blend_span_jit():
@@ -313,7 +307,7 @@ def _blend_span_jit():
         return _blend_span_np
 
     @njit
-    def blend(P, i, j, fa, fm, out, k0, k1):
+    def blend(P, i, j, fa, fm, out, k0, k1, tmp):
         i1 = i + 1 if i + 1 < P.shape[0] else i
         j1 = j + 1 if j + 1 < P.shape[1] else j
         w00 = (1 - fa) * (1 - fm)
