@@ -13,8 +13,8 @@ Figure B.12), with ``c`` the command clipped to the position limits::
     |x'| <= rate_limit                     (saturating rate integrator)
     lo <= x <= hi                          (hard stops: rate zeroed at a stop)
 
-Discretisation. Each simulator step ``dt`` is cut into ``n`` equal sub-steps of
-``h = dt / n`` with ``wn h <= 0.1``; on each sub-step the linear part is
+Discretisation. Each simulator step ``dt`` is cut into an even number ``n`` of
+equal sub-steps of ``h = dt / n`` with ``wn h <= 0.1``; on each sub-step the linear part is
 advanced by its exact zero-order-hold transition (matrix exponential,
 computed once in the constructor), then the limits are applied: the position
 increment is clipped to ``rate_limit * h``, the rate to ``rate_limit``, the
@@ -26,6 +26,14 @@ position to the stops. Consequences:
 * the state never exceeds a limit, and the position never moves faster than
   the rate limit between two samples, by construction;
 * only the instants of entering and leaving saturation carry an O(h) error.
+
+Within the step (issue 14). ``n`` is even so that the step's midpoint, where
+RK4 evaluates its two middle stages, is a sub-step boundary:
+:meth:`Actuators.step_stages` returns the positions at the start, the middle
+and the end of the step (``t``, ``t + dt/2``, ``t + dt``), each a sample of
+the same limited sub-step recursion, so the rigid body sees the surfaces move
+within the step (:func:`sim.model.rk4_step`) with the limits exact at every
+stage. :meth:`Actuators.step` is the same recursion and returns the end.
 
 ``mode = "instant"`` replaces all of this by ``x = clip(command)`` (thesis 6.2).
 
@@ -83,10 +91,10 @@ def second_order_zoh(wn: float, zeta: float, h: float) -> np.ndarray:
 
 
 @njit
-def actuator_step(pos: np.ndarray, rate: np.ndarray, cmd: np.ndarray, lo: np.ndarray,
-                  hi: np.ndarray, rate_limit: float, zoh: np.ndarray, nsub: int,
-                  h: float) -> None:
-    """Advance all surfaces one step in place (realistic mode).
+def actuator_stages(pos: np.ndarray, rate: np.ndarray, cmd: np.ndarray, lo: np.ndarray,
+                    hi: np.ndarray, rate_limit: float, zoh: np.ndarray, nsub: int,
+                    h: float, stages: np.ndarray) -> None:
+    """Advance all surfaces one step in place (realistic mode), sampling the step.
 
     Parameters
     ----------
@@ -101,10 +109,15 @@ def actuator_step(pos: np.ndarray, rate: np.ndarray, cmd: np.ndarray, lo: np.nda
     zoh : ndarray, shape (6,)
         Sub-step transition from :func:`second_order_zoh`.
     nsub : int
-        Sub-steps per step; ``h`` is the sub-step, s.
+        Sub-steps per step (even: the midpoint is the end of sub-step
+        ``nsub // 2``); ``h`` is the sub-step, s.
+    stages : ndarray, shape (3, n)
+        Overwritten with the positions at the start, the middle and the end
+        of the step.
     """
     p00, p01, p10, p11, g0, g1 = zoh[0], zoh[1], zoh[2], zoh[3], zoh[4], zoh[5]
     dmax = rate_limit * h
+    half = nsub // 2
     for i in range(pos.size):
         c = cmd[i]
         if c > hi[i]:
@@ -113,7 +126,10 @@ def actuator_step(pos: np.ndarray, rate: np.ndarray, cmd: np.ndarray, lo: np.nda
             c = lo[i]
         x = pos[i]
         v = rate[i]
-        for _ in range(nsub):
+        stages[0, i] = x
+        for j in range(nsub):
+            if j == half:
+                stages[1, i] = x
             xn = p00 * x + p01 * v + g0 * c
             vn = p10 * x + p11 * v + g1 * c
             # rate limit: on the increment (so samples never move faster than the
@@ -138,6 +154,7 @@ def actuator_step(pos: np.ndarray, rate: np.ndarray, cmd: np.ndarray, lo: np.nda
                 if vn < 0.0:
                     vn = 0.0
             v = vn
+        stages[2, i] = x
         pos[i] = x
         rate[i] = v
 
@@ -169,8 +186,9 @@ class Actuators:
 
     Notes
     -----
-    :meth:`step`, :attr:`position` and :attr:`rate` return the same read-only
-    arrays every call (no per-step allocation); copy them to keep a history.
+    :meth:`step`, :meth:`step_stages`, :attr:`position`, :attr:`rate` and
+    :attr:`stages` return the same read-only arrays every call (no per-step
+    allocation); copy them to keep a history.
     """
 
     def __init__(self, cfg: ActuatorConfig, dt: float):
@@ -186,6 +204,9 @@ class Actuators:
         self.stuck = np.zeros(N_SURF, dtype=np.bool_)  # surfaces held where they stuck
         self.stuck_position = np.zeros(N_SURF)  # rad, where each stuck surface is held
         self._n_stuck = 0
+        self._stages = np.zeros((3, N_SURF))  # start, middle, end of the last step
+        self._stages_ro = self._stages.view()
+        self._stages_ro.flags.writeable = False
         self._pos_ro = self._pos.view()
         self._pos_ro.flags.writeable = False
         self._rate_ro = self._rate.view()
@@ -208,7 +229,9 @@ class Actuators:
         self.rate_limit = float(cfg.rate_limit_rad_s) * rate
         wn = cfg.natural_frequency_rad_s * bandwidth
         self.natural_frequency = wn
-        self.n_substeps = max(1, math.ceil(wn * self.dt / _MAX_WN_H - 1e-9))
+        # even, so that the step's midpoint (RK4's middle stages) is a sub-step boundary
+        n = max(1, math.ceil(wn * self.dt / _MAX_WN_H - 1e-9))
+        self.n_substeps = n + (n & 1)
         self.h = self.dt / self.n_substeps
         self._zoh = second_order_zoh(wn, cfg.damping, self.h)
 
@@ -219,6 +242,7 @@ class Actuators:
         else:
             self._pos[:] = np.asarray(pos, dtype=float)[:N_SURF]
         np.clip(self._pos, self.lower, self.upper, out=self._pos)
+        self._stages[:] = self._pos
         self._rate[:] = 0.0
         self.stuck[:] = False
         self._n_stuck = 0
@@ -252,18 +276,49 @@ class Actuators:
         -------
         ndarray, shape (4,)
             Positions at the end of the step (the read-only :attr:`position`).
+            The step's start, middle and end are in :attr:`stages`.
         """
+        self.step_stages(cmd)
+        return self._pos_ro
+
+    def step_stages(self, cmd: np.ndarray) -> np.ndarray:
+        """Advance one ``dt`` like :meth:`step`; returns the positions within the step.
+
+        Returns
+        -------
+        ndarray, shape (3, 4)
+            Positions (rad) at ``t``, ``t + dt/2`` and ``t + dt`` (the read-only
+            :attr:`stages`): the surface positions the RK4 stages of the rigid
+            body see (stage 1 at ``t``, stages 2 and 3 at the middle, stage 4 at
+            the end). Samples of the one limited sub-step recursion, so the rate
+            and position limits hold at each. Instant actuators are at the
+            clipped command over the whole step (from ``t`` on); a stuck
+            surface is at its stuck position at all three.
+        """
+        st = self._stages
         if self.instant:
             actuator_step_instant(self._pos, self._rate, cmd, self.lower, self.upper, self.dt)
+            st[0] = self._pos
+            st[1] = self._pos
+            st[2] = self._pos
         else:
-            actuator_step(self._pos, self._rate, cmd, self.lower, self.upper, self.rate_limit,
-                          self._zoh, self.n_substeps, self.h)
+            actuator_stages(self._pos, self._rate, cmd, self.lower, self.upper,
+                            self.rate_limit, self._zoh, self.n_substeps, self.h, st)
         if self._n_stuck:
             for i in range(N_SURF):
                 if self.stuck[i]:
-                    self._pos[i] = self.stuck_position[i]
+                    p = self.stuck_position[i]
+                    self._pos[i] = p
                     self._rate[i] = 0.0
-        return self._pos_ro
+                    st[0, i] = p
+                    st[1, i] = p
+                    st[2, i] = p
+        return self._stages_ro
+
+    @property
+    def stages(self) -> np.ndarray:
+        """Positions at the start, middle and end of the last step, rad (3, 4; read-only)."""
+        return self._stages_ro
 
     @property
     def position(self) -> np.ndarray:

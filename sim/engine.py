@@ -18,7 +18,9 @@ no engine data to fit them.
 
 The lag is discretised exactly for a throttle held over the step (zero-order
 hold), ``T_{k+1} = T_cmd + (T_k - T_cmd) exp(-dt / tau)``, so the response
-does not depend on the step size and is stable for any ``dt``.
+does not depend on the step size and is stable for any ``dt``. Within the
+step (issue 14) :func:`engine_stages` samples the same solution at ``t``,
+``t + dt/2`` and ``t + dt``: the thrust the RK4 stages of the rigid body see.
 
 Forces and moments: thrust acts along body +x on a line ``dz`` below the c.g.
 (body +z is down), so ``M = r x F`` has ``M_y = dz * T``: a thrust line below
@@ -88,6 +90,32 @@ def engine_step(thrust: float, throttle: float, rho: float, dt: float,
     if tau <= 0.0:
         return target
     return target + (thrust - target) * math.exp(-dt / tau)
+
+
+@njit
+def engine_stages(thrust: float, throttle: float, rho: float, dt: float,
+                  params: np.ndarray, out: np.ndarray) -> float:
+    """Advance the thrust lag by ``dt`` and sample it within the step.
+
+    Same arguments as :func:`engine_step`; ``out`` (3,) is overwritten with
+    the thrust at ``t``, ``t + dt/2`` and ``t + dt`` (N), the exact lag
+    solution with the throttle and density held, for the RK4 stages of the
+    rigid body (stage 1 at ``t``, stages 2 and 3 at the middle, stage 4 at
+    the end). Returns the end value, bit for bit :func:`engine_step`'s. A
+    lag-free engine (``tau = 0``) is at its target over the whole step.
+    """
+    target = thrust_command(throttle, rho, params)
+    tau = params[P_TAU]
+    if tau <= 0.0:
+        out[0] = target
+        out[1] = target
+        out[2] = target
+        return target
+    out[0] = thrust
+    out[1] = target + (thrust - target) * math.exp(-0.5 * dt / tau)
+    end = target + (thrust - target) * math.exp(-dt / tau)
+    out[2] = end
+    return end
 
 
 @njit

@@ -2,12 +2,27 @@
 
 One simulator step (``Simulator.step``) does, in this order:
 
-1. actuators advanced once to their positions for the step (``sim.actuators``);
-2. engine thrust lag advanced once with the throttle and the density at the
-   start of the step (``sim.engine``, exact zero-order-hold solution);
+1. the actuators' trajectory over the step, with the commands held: their
+   positions at the start, the middle and the end of the step
+   (``sim.actuators.Actuators.step_stages``, the rate, position and stuck
+   limits exact at each);
+2. the engine's thrust at the same three times, with the throttle and the
+   density at the start of the step held (``sim.engine.engine_stages``, the
+   exact solution of the lag);
 3. turbulence sampled once, body axes (``sim.turbulence``);
-4. one RK4 step of the rigid body (:func:`rk4_step`) with surfaces, thrust and
-   gust held over the four stages.
+4. one RK4 step of the rigid body (:func:`rk4_step`) whose stages see the
+   surfaces and the thrust of their own time (stage 1 at ``t``, stages 2 and 3
+   at ``t + dt/2``, stage 4 at ``t + dt``); the gust is held over the step.
+
+The servo and engine states depend on the held commands only, not on the
+rigid body (but for the density the engine sees, the start of the step's),
+so computing their trajectory first and handing it to the stages amounts to
+integrating them with the rigid body, their own part exactly rather than by
+RK4: the plant has the physical lag of the servos and the engine within the
+step (issue 14), the zero-order-hold coupling of ``flightsw.control.margins``' ``"physical"``
+plant. (Until issue 14 the end-of-step positions and thrust were held over
+the whole step, about half a step less lag.) The nav output carries the
+end-of-step surface positions and thrust.
 
 Each stage evaluates, all inside one compiled function (:func:`derivatives`):
 
@@ -37,7 +52,14 @@ import numpy as np
 
 from sim import eom
 from sim.aero.buildup import G_ARMX, AeroModel, aero_fm
-from sim.engine import P_TAU, P_THRUST_SL, engine_forces, engine_params, engine_step, max_thrust
+from sim.engine import (
+    P_TAU,
+    P_THRUST_SL,
+    engine_forces,
+    engine_params,
+    engine_stages,
+    max_thrust,
+)
 from sim.gravity import GRAVITY_MODELS, airframe_gravity, gravity, gravity_code
 from sim.perturb import ModelFactors, aero_factor_array
 from src_common.atmosphere import isa
@@ -199,35 +221,42 @@ def rk4_step(x, quat, dt, t, surf, thrust, ext, wind_ned, gust_b, tabs, geom, en
              k, xt, C, fc, work, comp, coef, act5, x12, nav, fa, sl):
     """Advance ``x`` in place by one classical RK4 step; fill ``x12`` and ``nav``.
 
-    Inputs (surfaces, thrust, gust) are held over the step. ``k`` is (4, n)
-    and ``xt`` (n,) scratch. The quaternion is renormalised after the step.
-    ``nav`` gets the src_common.state layout at the new state and time ``t + dt``;
-    its clamp entry is the OR of the four stages' masks. ``fa``: aerodynamic
-    term factors. ``sl`` (4, N_LOADS) receives each stage's loads (``LD_*``
-    layout; stage times :data:`STAGE_TIMES`). Returns the clamp mask.
+    ``surf`` (3, 4) and ``thrust`` (3,) are the surface positions and the
+    thrust at ``t``, ``t + dt/2`` and ``t + dt`` (the actuators' and the
+    engine's trajectory over the step, :meth:`sim.actuators.Actuators.step_stages`,
+    :func:`sim.engine.engine_stages`): stage 1 sees row 0, stages 2 and 3 row 1,
+    stage 4 row 2, so the surfaces and the thrust move within the step as the
+    physical plant's do (issue 14). ``ext`` and the gust are held over the
+    step. ``k`` is (4, n) and ``xt`` (n,) scratch. The quaternion is
+    renormalised after the step. ``nav`` gets the src_common.state layout at
+    the new state and time ``t + dt``, with the end-of-step thrust (``act5``
+    holds the end-of-step surfaces); its clamp entry is the OR of the four
+    stages' masks. ``fa``: aerodynamic term factors. ``sl`` (4, N_LOADS)
+    receives each stage's loads (``LD_*`` layout; stage times
+    :data:`STAGE_TIMES`). Returns the clamp mask.
     """
     n = x.shape[0]
     k1 = k[0]
     k2 = k[1]
     k3 = k[2]
     k4 = k[3]
-    mask = derivatives(x, quat, surf, thrust, ext, wind_ned, gust_b, tabs, geom, eng, mp, J,
-                       Jinv, k1, C, fc, work, comp, coef, fa)
+    mask = derivatives(x, quat, surf[0], thrust[0], ext, wind_ned, gust_b, tabs, geom, eng, mp,
+                       J, Jinv, k1, C, fc, work, comp, coef, fa)
     _store_loads(work, ext, sl, 0)
     for i in range(n):
         xt[i] = x[i] + 0.5 * dt * k1[i]
-    mask |= derivatives(xt, quat, surf, thrust, ext, wind_ned, gust_b, tabs, geom, eng, mp, J,
-                        Jinv, k2, C, fc, work, comp, coef, fa)
+    mask |= derivatives(xt, quat, surf[1], thrust[1], ext, wind_ned, gust_b, tabs, geom, eng,
+                        mp, J, Jinv, k2, C, fc, work, comp, coef, fa)
     _store_loads(work, ext, sl, 1)
     for i in range(n):
         xt[i] = x[i] + 0.5 * dt * k2[i]
-    mask |= derivatives(xt, quat, surf, thrust, ext, wind_ned, gust_b, tabs, geom, eng, mp, J,
-                        Jinv, k3, C, fc, work, comp, coef, fa)
+    mask |= derivatives(xt, quat, surf[1], thrust[1], ext, wind_ned, gust_b, tabs, geom, eng,
+                        mp, J, Jinv, k3, C, fc, work, comp, coef, fa)
     _store_loads(work, ext, sl, 2)
     for i in range(n):
         xt[i] = x[i] + dt * k3[i]
-    mask |= derivatives(xt, quat, surf, thrust, ext, wind_ned, gust_b, tabs, geom, eng, mp, J,
-                        Jinv, k4, C, fc, work, comp, coef, fa)
+    mask |= derivatives(xt, quat, surf[2], thrust[2], ext, wind_ned, gust_b, tabs, geom, eng,
+                        mp, J, Jinv, k4, C, fc, work, comp, coef, fa)
     _store_loads(work, ext, sl, 3)
     h6 = dt / 6.0
     for i in range(n):
@@ -238,7 +267,7 @@ def rk4_step(x, quat, dt, t, surf, thrust, ext, wind_ned, gust_b, tabs, geom, en
     else:
         for i in range(12):
             x12[i] = x[i]
-    fill_nav(x, quat, t + dt, thrust, wind_ned, gust_b, act5, mask, C, fc, x12, nav)
+    fill_nav(x, quat, t + dt, thrust[2], wind_ned, gust_b, act5, mask, C, fc, x12, nav)
     return mask
 
 
@@ -497,6 +526,9 @@ class Simulator:
         self._coef = np.zeros(6)
         self._surf = np.zeros(4)
         self._zero_surf = np.zeros(4)
+        self._zero_stages = np.zeros((3, 4))  # force input: surfaces at zero, no thrust
+        self._zero_thrust = np.zeros(3)
+        self._thrust_stages = np.zeros(3)  # thrust at the start, middle and end of a step
         self._act5 = np.zeros(N_ACT)
         self._ext = np.zeros(6)
         self._gust = np.zeros(3)
@@ -709,27 +741,32 @@ class Simulator:
         """
         if self.force_input:
             self._ext[:] = u_cmd
-            surf = self._zero_surf
+            surf = self._zero_stages
+            thrust = self._zero_thrust
         else:
             if self._stick_armed:
                 self._apply_sticks()
-            pos = self._actuators.step(u_cmd[:4])
+            # the surfaces' and the engine's trajectories over the step (start,
+            # middle, end: the RK4 stage times); they depend on the held
+            # commands only, so the rigid body is integrated with them moving
+            surf = self._actuators.step_stages(u_cmd[:4])
+            pos = surf[2]
             self._surf[:] = pos
             self._act5[:4] = pos
             # the engine clips the throttle to [idle, 1]; nav reports what it uses
             thr = min(1.0, max(self._idle, float(u_cmd[THROTTLE])))
             self._act5[THROTTLE] = thr
             # density at the start of the step (fc holds the last nav evaluation)
-            self.thrust = float(engine_step(self.thrust, thr, self._fc[FC_RHO], self.dt,
-                                            self.plant.eng))
-            surf = self._surf
+            thrust = self._thrust_stages
+            self.thrust = float(engine_stages(self.thrust, thr, self._fc[FC_RHO], self.dt,
+                                              self.plant.eng, thrust))
         if self._turb is not None:
             if self._gust_ready:  # drawn at reset: the gust the aircraft starts in
                 self._gust_ready = False
             else:
                 self._gust[:] = self._turb.step(self._fc[FC_ALT], self._fc[FC_VT])
         p = self.plant
-        m = rk4_step(self._x, self.quat, self.dt, self.t, surf, self.thrust, self._ext,
+        m = rk4_step(self._x, self.quat, self.dt, self.t, surf, thrust, self._ext,
                      self.wind_ned, self._gust, p.tabs, p.geom, p.eng, p.mp, p.J, p.Jinv,
                      self._k, self._xt, self._C, self._fc, self._work, self._comp, self._coef,
                      self._act5, self._x12, self.nav, p.fa, self.stage_loads)
