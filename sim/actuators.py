@@ -173,6 +173,49 @@ def actuator_step_instant(pos: np.ndarray, rate: np.ndarray, cmd: np.ndarray,
         pos[i] = c
 
 
+# Layout of an :class:`Actuators` buffer (``Actuators.buffer``): its state, limits and
+# step parameters in one float array, so that one compiled call (:func:`actuators_advance`,
+# also from inside ``sim.model``'s step kernel) takes the whole actuator set as one argument
+AB_POS, AB_RATE, AB_LO, AB_HI = 0, 4, 8, 12  # (4,) each
+AB_ZOH = 16  # (6,) the sub-step transition
+AB_STAGES = 22  # (3, 4) start, middle, end of the last step
+AB_STUCK_POS, AB_STUCK = 34, 38  # (4,) each: where stuck, 1.0 when stuck
+AB_RATE_LIMIT, AB_H, AB_NSUB, AB_INSTANT, AB_DT, AB_NSTUCK = 42, 43, 44, 45, 46, 47
+N_AB = 48
+
+
+@njit
+def actuators_advance(ab: np.ndarray, cmd: np.ndarray) -> None:
+    """Advance an actuator buffer (``AB_*`` layout) one step with commands ``cmd``.
+
+    Realistic or instant per the buffer, then the stuck surfaces held; fills
+    the stages (start, middle, end). What :meth:`Actuators.step_stages` does.
+    """
+    pos = ab[AB_POS:AB_POS + N_SURF]
+    rate = ab[AB_RATE:AB_RATE + N_SURF]
+    lo = ab[AB_LO:AB_LO + N_SURF]
+    hi = ab[AB_HI:AB_HI + N_SURF]
+    st = ab[AB_STAGES:AB_STAGES + 3 * N_SURF].reshape((3, N_SURF))
+    if ab[AB_INSTANT] != 0.0:
+        actuator_step_instant(pos, rate, cmd, lo, hi, ab[AB_DT])
+        for i in range(N_SURF):
+            st[0, i] = pos[i]
+            st[1, i] = pos[i]
+            st[2, i] = pos[i]
+    else:
+        actuator_stages(pos, rate, cmd, lo, hi, ab[AB_RATE_LIMIT], ab[AB_ZOH:AB_ZOH + 6],
+                        int(ab[AB_NSUB]), ab[AB_H], st)
+    if ab[AB_NSTUCK] != 0.0:
+        for i in range(N_SURF):
+            if ab[AB_STUCK + i] != 0.0:
+                p = ab[AB_STUCK_POS + i]
+                pos[i] = p
+                rate[i] = 0.0
+                st[0, i] = p
+                st[1, i] = p
+                st[2, i] = p
+
+
 class Actuators:
     """The four control surfaces, stepped at the simulator's ``dt``.
 
@@ -197,14 +240,25 @@ class Actuators:
         self.cfg = cfg
         self.dt = float(dt)
         self.instant = cfg.mode == "instant"
-        self.lower, self.upper = surface_limits(cfg)
+        # every array below is a view of this one buffer (``AB_*`` layout)
+        self._buf = ab = np.zeros(N_AB)
+        ab[AB_DT] = self.dt
+        ab[AB_INSTANT] = 1.0 if self.instant else 0.0
+        lo, hi = surface_limits(cfg)
+        self.lower = ab[AB_LO:AB_LO + N_SURF]
+        self.upper = ab[AB_HI:AB_HI + N_SURF]
+        self.lower[:] = lo
+        self.upper[:] = hi
+        self._zoh = ab[AB_ZOH:AB_ZOH + 6]
         self.set_factors(1.0, 1.0)
-        self._pos = np.zeros(N_SURF)
-        self._rate = np.zeros(N_SURF)
+        self._pos = ab[AB_POS:AB_POS + N_SURF]
+        self._rate = ab[AB_RATE:AB_RATE + N_SURF]
         self.stuck = np.zeros(N_SURF, dtype=np.bool_)  # surfaces held where they stuck
-        self.stuck_position = np.zeros(N_SURF)  # rad, where each stuck surface is held
+        self.stuck_position = ab[AB_STUCK_POS:AB_STUCK_POS + N_SURF]  # rad, where held
+        self._stuck_f = ab[AB_STUCK:AB_STUCK + N_SURF]  # the buffer's copy of ``stuck``
         self._n_stuck = 0
-        self._stages = np.zeros((3, N_SURF))  # start, middle, end of the last step
+        # start, middle, end of the last step
+        self._stages = ab[AB_STAGES:AB_STAGES + 3 * N_SURF].reshape(3, N_SURF)
         self._stages_ro = self._stages.view()
         self._stages_ro.flags.writeable = False
         self._pos_ro = self._pos.view()
@@ -233,7 +287,11 @@ class Actuators:
         n = max(1, math.ceil(wn * self.dt / _MAX_WN_H - 1e-9))
         self.n_substeps = n + (n & 1)
         self.h = self.dt / self.n_substeps
-        self._zoh = second_order_zoh(wn, cfg.damping, self.h)
+        self._zoh[:] = second_order_zoh(wn, cfg.damping, self.h)
+        ab = self._buf
+        ab[AB_RATE_LIMIT] = self.rate_limit
+        ab[AB_H] = self.h
+        ab[AB_NSUB] = self.n_substeps
 
     def reset(self, pos: np.ndarray | None = None) -> None:
         """Set positions (rad, clipped to the limits; default zero) and zero rates."""
@@ -245,7 +303,12 @@ class Actuators:
         self._stages[:] = self._pos
         self._rate[:] = 0.0
         self.stuck[:] = False
-        self._n_stuck = 0
+        self._set_n_stuck(0)
+
+    def _set_n_stuck(self, n: int) -> None:
+        self._n_stuck = n
+        self._stuck_f[:] = self.stuck
+        self._buf[AB_NSTUCK] = n
 
     def stick(self, surface: int | str) -> float:
         """Stick ``surface`` (index or name) at its current position; returns it, rad.
@@ -258,7 +321,7 @@ class Actuators:
             self.stuck[i] = True
             self.stuck_position[i] = self._pos[i]
             self._rate[i] = 0.0
-            self._n_stuck += 1
+            self._set_n_stuck(self._n_stuck + 1)
         return float(self.stuck_position[i])
 
     def unstick(self, surface: int | str) -> None:
@@ -266,7 +329,7 @@ class Actuators:
         i = surface_index(surface)
         if self.stuck[i]:
             self.stuck[i] = False
-            self._n_stuck -= 1
+            self._set_n_stuck(self._n_stuck - 1)
 
     def step(self, cmd: np.ndarray) -> np.ndarray:
         """Advance one ``dt`` with commands ``cmd`` (rad, surface order; extra
@@ -295,25 +358,14 @@ class Actuators:
             clipped command over the whole step (from ``t`` on); a stuck
             surface is at its stuck position at all three.
         """
-        st = self._stages
-        if self.instant:
-            actuator_step_instant(self._pos, self._rate, cmd, self.lower, self.upper, self.dt)
-            st[0] = self._pos
-            st[1] = self._pos
-            st[2] = self._pos
-        else:
-            actuator_stages(self._pos, self._rate, cmd, self.lower, self.upper,
-                            self.rate_limit, self._zoh, self.n_substeps, self.h, st)
-        if self._n_stuck:
-            for i in range(N_SURF):
-                if self.stuck[i]:
-                    p = self.stuck_position[i]
-                    self._pos[i] = p
-                    self._rate[i] = 0.0
-                    st[0, i] = p
-                    st[1, i] = p
-                    st[2, i] = p
+        actuators_advance(self._buf, cmd)
         return self._stages_ro
+
+    @property
+    def buffer(self) -> np.ndarray:
+        """The actuators' state and parameters, ``AB_*`` layout (the live array, not a
+        copy: for :func:`actuators_advance` in compiled code; do not edit)."""
+        return self._buf
 
     @property
     def stages(self) -> np.ndarray:

@@ -51,8 +51,10 @@ from typing import Any
 import numpy as np
 
 from sim import eom
+from sim.actuators import AB_STAGES, actuators_advance
 from sim.aero.buildup import G_ARMX, AeroModel, aero_fm
 from sim.engine import (
+    N_ENGINE_PARAMS,
     P_TAU,
     P_THRUST_SL,
     engine_forces,
@@ -61,7 +63,7 @@ from sim.engine import (
     max_thrust,
 )
 from sim.gravity import GRAVITY_MODELS, airframe_gravity, gravity, gravity_code
-from sim.perturb import ModelFactors, aero_factor_array
+from sim.perturb import N_AERO_FACTORS, ModelFactors, aero_factor_array
 from src_common.atmosphere import isa
 from src_common.config import Airframe, load_airframe
 from src_common.jit import njit
@@ -107,6 +109,40 @@ LD_AERO, LD_ENGINE, LD_FORCE, LD_MOMENT, LD_GRAVITY, LD_EXT = (
 N_LOADS = 27
 #: where in the step each RK4 stage is evaluated, in units of dt
 STAGE_TIMES = (0.0, 0.5, 0.5, 1.0)
+# layout of :attr:`Plant.params`: geometry, engine parameters, mass properties, J, J^-1
+# (row-major), aerodynamic term factors
+N_GEOM = 7
+PP_GEOM = 0
+PP_ENG = PP_GEOM + N_GEOM
+PP_MP = PP_ENG + N_ENGINE_PARAMS
+PP_J = PP_MP + N_MP
+PP_JINV = PP_J + 9
+PP_FA = PP_JINV + 9
+N_PP = PP_FA + N_AERO_FACTORS
+# layout of the simulator's workspace (:class:`Simulator`): every per-step array is a
+# view of it, so that the step kernel (:func:`sim_step`) takes them as one argument
+_NQ = 13  # room for the quaternion state
+WS_X = 0
+WS_K = WS_X + _NQ
+WS_XT = WS_K + 4 * _NQ
+WS_C = WS_XT + _NQ
+WS_FC = WS_C + 9
+WS_WORK = WS_FC + N_FC
+WS_COMP = WS_WORK + N_WORK
+WS_COEF = WS_COMP + 30
+WS_ACT5 = WS_COEF + 6
+WS_X12 = WS_ACT5 + N_ACT
+WS_NAV = WS_X12 + N_STATE
+WS_SL = WS_NAV + N_NAV
+WS_SURF = WS_SL + 4 * N_LOADS
+WS_ZSTAGES = WS_SURF + 4  # (3, 4) zeros: the force-input airframe's surfaces
+WS_THRUST = WS_ZSTAGES + 12  # (3,) thrust at the start, middle, end of the step
+WS_ZTHRUST = WS_THRUST + 3  # (3,) zeros
+WS_EXT = WS_ZTHRUST + 3
+WS_WIND = WS_EXT + 6
+WS_GUST = WS_WIND + 3
+WS_T = WS_GUST + 3  # the engine's thrust state, N
+N_WS = WS_T + 1
 
 # slices are not numba constants; their starts are
 _NAV_X0 = NAV_X.start
@@ -272,6 +308,68 @@ def rk4_step(x, quat, dt, t, surf, thrust, ext, wind_ned, gust_b, tabs, geom, en
 
 
 @njit
+def sim_step(u, ws, ab, pp, tabs, n, quat, force_input, dt, t, idle):
+    """One simulator step in one compiled call: actuators, engine, RK4, nav.
+
+    ``u``: the command (5,) [surfaces rad, throttle], or the six body forces
+    and moments of the force-input airframe (``force_input``). ``ws``: the
+    simulator's workspace (``WS_*`` layout), its turbulence already sampled into
+    the gust slot; ``ab``: the actuator buffer (``sim.actuators.AB_*``); ``pp``:
+    the plant's parameters (``PP_*``); ``tabs``: the aerodynamic tables; ``n``:
+    12 (Euler) or 13 (quaternion) states. Does what
+    :meth:`sim.actuators.Actuators.step_stages`, :func:`sim.engine.engine_stages`
+    (throttle clipped to ``[idle, 1]``, density at the start of the step) and
+    :func:`rk4_step` do, in that order, on views of these buffers; returns the
+    clamp mask.
+    """
+    x = ws[WS_X:WS_X + n]
+    k = ws[WS_K:WS_K + 4 * n].reshape((4, n))
+    xt = ws[WS_XT:WS_XT + n]
+    C = ws[WS_C:WS_C + 9].reshape((3, 3))
+    fc = ws[WS_FC:WS_FC + N_FC]
+    work = ws[WS_WORK:WS_WORK + N_WORK]
+    comp = ws[WS_COMP:WS_COMP + 30].reshape((6, 5))
+    coef = ws[WS_COEF:WS_COEF + 6]
+    act5 = ws[WS_ACT5:WS_ACT5 + N_ACT]
+    x12 = ws[WS_X12:WS_X12 + N_STATE]
+    nav = ws[WS_NAV:WS_NAV + N_NAV]
+    sl = ws[WS_SL:WS_SL + 4 * N_LOADS].reshape((4, N_LOADS))
+    ext = ws[WS_EXT:WS_EXT + 6]
+    wind = ws[WS_WIND:WS_WIND + 3]
+    gust = ws[WS_GUST:WS_GUST + 3]
+    geom = pp[PP_GEOM:PP_GEOM + N_GEOM]
+    eng = pp[PP_ENG:PP_ENG + N_ENGINE_PARAMS]
+    mp = pp[PP_MP:PP_MP + N_MP]
+    J = pp[PP_J:PP_J + 9].reshape((3, 3))
+    Jinv = pp[PP_JINV:PP_JINV + 9].reshape((3, 3))
+    fa = pp[PP_FA:PP_FA + N_AERO_FACTORS]
+    if force_input:
+        for i in range(6):
+            ext[i] = u[i]
+        surf = ws[WS_ZSTAGES:WS_ZSTAGES + 12].reshape((3, 4))
+        thrust = ws[WS_ZTHRUST:WS_ZTHRUST + 3]
+    else:
+        actuators_advance(ab, u)
+        surf = ab[AB_STAGES:AB_STAGES + 12].reshape((3, 4))
+        for i in range(4):
+            ws[WS_SURF + i] = surf[2, i]
+            act5[i] = surf[2, i]
+        # the engine clips the throttle to [idle, 1] (as Python's min(1, max(idle, u)));
+        # nav reports what it uses
+        thr = u[THROTTLE]
+        if not thr > idle:
+            thr = idle
+        if not thr < 1.0:
+            thr = 1.0
+        act5[THROTTLE] = thr
+        thrust = ws[WS_THRUST:WS_THRUST + 3]
+        # density at the start of the step (fc holds the last nav evaluation)
+        ws[WS_T] = engine_stages(ws[WS_T], thr, fc[FC_RHO], dt, eng, thrust)
+    return rk4_step(x, quat, dt, t, surf, thrust, ext, wind, gust, tabs, geom, eng, mp, J, Jinv,
+                    k, xt, C, fc, work, comp, coef, act5, x12, nav, fa, sl)
+
+
+@njit
 def fill_nav(x, quat, t, thrust, wind_ned, gust_b, act5, mask, C, fc, x12, nav):
     """The navigation/air-data output vector (src_common.state layout) of a state."""
     air_data(x, quat, wind_ned, gust_b, C, fc)
@@ -316,16 +414,28 @@ class Plant:
         self.tabs = self.aero.tabs
         # the nominal values; the kernel arrays below are these times the factors
         self._geom0 = self.aero.geom.copy()
+        if self._geom0.shape != (N_GEOM,):
+            raise ValueError(f"aero geometry vector of shape {self._geom0.shape}, "
+                             f"expected ({N_GEOM},)")
         self._eng0 = engine_params(airframe.engine)
         self._J0 = np.ascontiguousarray(airframe.inertia_kgm2, dtype=float).copy()
         self.gravity_model = airframe_gravity(airframe) if gravity is None else gravity
         code = gravity_code(self.gravity_model, "gravity")
-        self.geom = self._geom0.copy()
-        self.eng = self._eng0.copy()
-        self.mp = np.array([airframe.mass_kg, math.radians(airframe.latitude_deg), float(code)])
-        self.J = self._J0.copy()
-        self.Jinv = np.linalg.inv(self.J)
-        self.fa = aero_factor_array(None)
+        # the kernel arrays are views of one buffer (``PP_*`` layout), so that the
+        # simulator's step kernel takes them as one argument; edited in place only
+        self.params = pp = np.zeros(N_PP)
+        self.geom = pp[PP_GEOM:PP_GEOM + N_GEOM]
+        self.eng = pp[PP_ENG:PP_ENG + N_ENGINE_PARAMS]
+        self.mp = pp[PP_MP:PP_MP + N_MP]
+        self.J = pp[PP_J:PP_J + 9].reshape(3, 3)
+        self.Jinv = pp[PP_JINV:PP_JINV + 9].reshape(3, 3)
+        self.fa = pp[PP_FA:PP_FA + N_AERO_FACTORS]
+        self.geom[:] = self._geom0
+        self.eng[:] = self._eng0
+        self.mp[:] = [airframe.mass_kg, math.radians(airframe.latitude_deg), float(code)]
+        self.J[:] = self._J0
+        self.Jinv[:] = np.linalg.inv(self.J)
+        self.fa[:] = aero_factor_array(None)
         self.factors = ModelFactors()
         if factors is not None:
             self.set_factors(factors)
@@ -493,7 +603,9 @@ class Simulator:
         if loads_hook is not None and not callable(loads_hook):
             raise TypeError(f"loads_hook must be callable, got {type(loads_hook)}")
         self.loads_hook = loads_hook
-        self.stage_loads = np.zeros((4, N_LOADS))
+        # every per-step array is a view of one workspace (``WS_*`` layout)
+        self._ws = ws = np.zeros(N_WS)
+        self.stage_loads = ws[WS_SL:WS_SL + 4 * N_LOADS].reshape(4, N_LOADS)
         self.dt = float(dt)
         self.quat = attitude == "quaternion"
         self.attitude = attitude
@@ -501,38 +613,38 @@ class Simulator:
         self.turbulence = turbulence
         self.turbulence_start = turbulence_start
         self.seed = int(seed)
-        self.wind_ned = np.ascontiguousarray(wind_ned, dtype=float).reshape(3)
+        self._wind = ws[WS_WIND:WS_WIND + 3]
+        self.wind_ned = wind_ned
         act_cfg = airframe.actuators
         if actuator_mode is not None:
             act_cfg = dataclasses.replace(act_cfg, mode=actuator_mode)
         from sim.actuators import Actuators
 
         self._actuators = Actuators(act_cfg, self.dt)
+        self._ab = self._actuators.buffer
         if factors is not None:
             self.plant.set_factors(factors)
             self._actuators.set_factors(factors.actuator_rate, factors.actuator_bandwidth)
         self._stick_at = np.full(4, math.inf)  # scheduled stick time per surface, s
         self._stick_armed = False
         self._turb = None
-        n = eom.N_QSTATE if self.quat else N_STATE
-        self._x = np.zeros(n)
-        self._x12 = np.zeros(N_STATE)
-        self._k = np.zeros((4, n))
-        self._xt = np.zeros(n)
-        self._C = np.zeros((3, 3))
-        self._fc = np.zeros(N_FC)
-        self._work = np.zeros(N_WORK)
-        self._comp = np.zeros((6, 5))
-        self._coef = np.zeros(6)
-        self._surf = np.zeros(4)
+        self._n = n = eom.N_QSTATE if self.quat else N_STATE
+        self._x = ws[WS_X:WS_X + n]
+        self._x12 = ws[WS_X12:WS_X12 + N_STATE]
+        self._k = ws[WS_K:WS_K + 4 * n].reshape(4, n)
+        self._xt = ws[WS_XT:WS_XT + n]
+        self._C = ws[WS_C:WS_C + 9].reshape(3, 3)
+        self._fc = ws[WS_FC:WS_FC + N_FC]
+        self._work = ws[WS_WORK:WS_WORK + N_WORK]
+        self._comp = ws[WS_COMP:WS_COMP + 30].reshape(6, 5)
+        self._coef = ws[WS_COEF:WS_COEF + 6]
+        self._surf = ws[WS_SURF:WS_SURF + 4]
         self._zero_surf = np.zeros(4)
-        self._zero_stages = np.zeros((3, 4))  # force input: surfaces at zero, no thrust
-        self._zero_thrust = np.zeros(3)
-        self._thrust_stages = np.zeros(3)  # thrust at the start, middle and end of a step
-        self._act5 = np.zeros(N_ACT)
-        self._ext = np.zeros(6)
-        self._gust = np.zeros(3)
-        self.nav = np.zeros(N_NAV)
+        self._thrust_stages = ws[WS_THRUST:WS_THRUST + 3]  # thrust at start, middle, end
+        self._act5 = ws[WS_ACT5:WS_ACT5 + N_ACT]
+        self._ext = ws[WS_EXT:WS_EXT + 6]
+        self._gust = ws[WS_GUST:WS_GUST + 3]
+        self.nav = ws[WS_NAV:WS_NAV + N_NAV]
         self.t = 0.0
         self.thrust = 0.0
         self.clamp_mask = 0
@@ -541,6 +653,24 @@ class Simulator:
         self.reset()
 
     # ------------------------------------------------------------------ state
+
+    @property
+    def thrust(self) -> float:
+        """Engine thrust, N (the end of the last step)."""
+        return float(self._ws[WS_T])
+
+    @thrust.setter
+    def thrust(self, value: float) -> None:
+        self._ws[WS_T] = value
+
+    @property
+    def wind_ned(self) -> np.ndarray:
+        """Steady wind, m/s NED (the live array; assigning a 3-vector sets it)."""
+        return self._wind
+
+    @wind_ned.setter
+    def wind_ned(self, value) -> None:
+        self._wind[:] = np.asarray(value, dtype=float).reshape(3)
 
     @property
     def x(self) -> np.ndarray:
@@ -739,37 +869,22 @@ class Simulator:
         ``u_cmd``: (5,) [rudder, elevon_left, elevon_right, flap] rad and
         throttle 0..1; in force-input mode (6,) body X, Y, Z (N), L, M, N (N m).
         """
-        if self.force_input:
-            self._ext[:] = u_cmd
-            surf = self._zero_stages
-            thrust = self._zero_thrust
-        else:
-            if self._stick_armed:
-                self._apply_sticks()
-            # the surfaces' and the engine's trajectories over the step (start,
-            # middle, end: the RK4 stage times); they depend on the held
-            # commands only, so the rigid body is integrated with them moving
-            surf = self._actuators.step_stages(u_cmd[:4])
-            pos = surf[2]
-            self._surf[:] = pos
-            self._act5[:4] = pos
-            # the engine clips the throttle to [idle, 1]; nav reports what it uses
-            thr = min(1.0, max(self._idle, float(u_cmd[THROTTLE])))
-            self._act5[THROTTLE] = thr
-            # density at the start of the step (fc holds the last nav evaluation)
-            thrust = self._thrust_stages
-            self.thrust = float(engine_stages(self.thrust, thr, self._fc[FC_RHO], self.dt,
-                                              self.plant.eng, thrust))
+        u = u_cmd
+        if not (type(u) is np.ndarray and u.dtype == np.float64 and u.flags.c_contiguous):
+            u = np.ascontiguousarray(u, dtype=float)  # one compiled signature
+        if self._stick_armed and not self.force_input:
+            self._apply_sticks()
+        # the turbulence at the start of the step's state (fc holds the last nav
+        # evaluation); the actuators and the engine do not touch it
         if self._turb is not None:
             if self._gust_ready:  # drawn at reset: the gust the aircraft starts in
                 self._gust_ready = False
             else:
                 self._gust[:] = self._turb.step(self._fc[FC_ALT], self._fc[FC_VT])
-        p = self.plant
-        m = rk4_step(self._x, self.quat, self.dt, self.t, surf, thrust, self._ext,
-                     self.wind_ned, self._gust, p.tabs, p.geom, p.eng, p.mp, p.J, p.Jinv,
-                     self._k, self._xt, self._C, self._fc, self._work, self._comp, self._coef,
-                     self._act5, self._x12, self.nav, p.fa, self.stage_loads)
+        # actuators' and engine's trajectories over the step (start, middle, end: the RK4
+        # stage times; they depend on the held commands only), then RK4 with them moving
+        m = sim_step(u, self._ws, self._ab, self.plant.params, self.plant.tabs, self._n,
+                     self.quat, self.force_input, self.dt, self.t, self._idle)
         self.clamp_mask = int(m)
         if self.loads_hook is not None:
             self.loads_hook(self.t, self.stage_loads)
