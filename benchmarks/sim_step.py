@@ -3,7 +3,7 @@
 Usage::
 
     python benchmarks/sim_step.py [--json] [--seconds 60] [--repeats 7]
-                                  [--jsbsim-python PYTHON]
+                                  [--jsbsim-python PYTHON] [--parts]
 
 Ours: the ``default`` airframe trimmed level at 5000 m, 140 m/s, realistic
 actuators, RK4 at 100 Hz (``dt = 0.01``), without turbulence and with
@@ -233,15 +233,126 @@ def _summary(runs: list[dict], seconds: float) -> dict:
                                      else {})
 
 
+def parts(repeats: int = 7, n: int = 3000) -> dict:
+    """Where a step of ours goes (``--parts``): us per step, the best of ``repeats``.
+
+    ``step``: ``Simulator.step`` (no turbulence, the regulated run's commands
+    replayed as in the comparison); ``kernel``: its one compiled
+    call (``sim.model.sim_step``) from a compiled loop, i.e. without the
+    dispatch; ``dispatch``: a compiled no-op taking the same arguments from
+    Python (the type checks and unboxing of ~30 arrays, the aerodynamic tables'
+    tuple of them ``dispatch_tables``); ``aero_x4``: the four RK4 stages'
+    aerodynamic build-ups (``sim.aero.buildup.aero_fm``) from a compiled loop;
+    ``turbulence``: one Dryden step (``DrydenTurbulence.step``). The rest of
+    ``step`` is Python (stuck and turbulence checks, the hook, the time).
+    """
+    import numba
+
+    from sim.aero.buildup import aero_fm
+    from sim.model import FC_ALPHA, FC_ALT, FC_BETA, FC_MACH, FC_QBAR, FC_VT, Simulator, sim_step
+    from sim.turbulence import DrydenTurbulence
+
+    sim = Simulator("default", dt=0.01)
+    sim.reset()
+    u = np.ascontiguousarray(sim.default_trim().u0, dtype=float)
+    ws0 = sim._ws.copy()
+    ab0 = sim._ab.copy()
+    p = sim.plant
+    args = (sim._ws, sim._ab, p.params, p.tabs, sim._n, sim.quat, sim.force_input, sim.dt, 0.0,
+            sim._idle)
+
+    @numba.njit
+    def kernel_loop(m, u, ws, ab, pp, tabs, nx, quat, force, dt, t, idle, ws0, ab0):
+        for _ in range(m):
+            ws[:] = ws0
+            ab[:] = ab0
+            sim_step(u, ws, ab, pp, tabs, nx, quat, force, dt, t, idle)
+
+    @numba.njit
+    def copy_loop(m, ws, ab, ws0, ab0):
+        for _ in range(m):
+            ws[:] = ws0
+            ab[:] = ab0
+
+    @numba.njit
+    def noop(u, ws, ab, pp, tabs, nx, quat, force, dt, t, idle):
+        return 0
+
+    @numba.njit
+    def noop_tables(tabs):
+        return 0
+
+    fc = sim._fc
+    a = (fc[FC_ALPHA], fc[FC_BETA], fc[FC_VT], fc[FC_MACH], fc[FC_ALT])
+    surf = sim._surf.copy()
+
+    @numba.njit
+    def aero_loop(m, tabs, geom, al, be, vt, mach, alt, surf, qbar, out, comp, coef, fa):
+        for i in range(m):
+            for _ in range(4):
+                aero_fm(tabs, geom, al + 1e-9 * i, be, vt, mach, alt, surf, 0.0, 0.0, 0.0, qbar,
+                        out, comp, coef, fa)
+
+    out6, comp, coef = np.zeros(6), np.zeros((6, 5)), np.zeros(6)
+    turb = DrydenTurbulence("moderate", 1, 0.01)
+    pc = time.perf_counter
+
+    def best(f) -> float:
+        f(10)
+        ts = []
+        for _ in range(repeats):
+            t0 = pc()
+            f(n)
+            ts.append((pc() - t0) / n * 1e6)
+        return min(ts)
+
+    run = OursRun(n * 0.01, "none")  # the regulated commands: the step flies near its trim
+
+    def steps(m):
+        run.sim.reset(seed=1)
+        step = run.sim.step
+        for i in range(m):
+            step(run.u[i])
+
+    def py_loop(f):
+        def g(m):
+            for _ in range(m):
+                f()
+        return g
+
+    res = {"step": best(steps),
+           "kernel": best(lambda m: kernel_loop(m, u, *args, ws0, ab0))
+           - best(lambda m: copy_loop(m, sim._ws, sim._ab, ws0, ab0)),
+           "dispatch": best(py_loop(lambda: noop(u, *args))),
+           "dispatch_tables": best(py_loop(lambda: noop_tables(p.tabs))),
+           "aero_x4": best(lambda m: aero_loop(m, p.tabs, p.geom, *a, surf, fc[FC_QBAR], out6,
+                                                comp, coef, p.fa)),
+           "turbulence": best(py_loop(lambda: turb.step(5000.0, 140.0)))}
+    return res
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds per run")
     ap.add_argument("--repeats", type=int, default=7, help="runs of each configuration")
     ap.add_argument("--jsbsim-python", default=os.environ.get("JSBSIM_PYTHON", sys.executable))
+    ap.add_argument("--parts", action="store_true",
+                    help="where a step of ours goes (us per step, best of --repeats); no JSBSim")
     a = ap.parse_args(argv)
     if not (a.seconds > 0 and a.repeats >= 1):
         ap.error("--seconds must be > 0 and --repeats >= 1")
+    if a.parts:
+        load0 = os.getloadavg()
+        r = parts(a.repeats)
+        if a.json:
+            print(json.dumps({"parts_us_per_step": r, "loadavg": load0}, indent=1))
+        else:
+            print(f"us per step, best of {a.repeats}; load average "
+                  f"{' '.join(f'{x:.2f}' for x in load0)} ({os.cpu_count()} CPUs)")
+            for k, v in r.items():
+                print(f"  {k:16s} {v:7.2f}")
+        return 0
     load0 = os.getloadavg()
     ours = {"ours_none": OursRun(a.seconds, "none"),
             "ours_moderate": OursRun(a.seconds, "moderate")}
