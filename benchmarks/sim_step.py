@@ -37,6 +37,11 @@ second. The configurations are run interleaved, ``--repeats`` times each
 machine's load hits all of them alike; the figures are the median over the
 repeats with the spread (min-max), and the load average is printed before and
 after. The ratio is the median of the per-repeat ratios of adjacent runs.
+
+``--parts``: where a step of ours goes instead (no JSBSim): ``Simulator.step``,
+its one compiled call without the dispatch, the dispatch itself and the share
+of the aerodynamic tables in it, the four stages' aerodynamic build-ups, a
+Dryden step; us per step, the best of ``--repeats`` (see :func:`parts`).
 """
 
 from __future__ import annotations
