@@ -296,3 +296,24 @@ def test_coupled_step_converges_at_fourth_order() -> None:
     # 4th order would be 16 (11 here: wn dt = 0.4 is not yet asymptotic); a step that
     # holds the end-of-step surfaces over the step is first order in the lag: ~2
     assert ratio > 8.0
+
+
+def test_any_command_array_flies_the_same_step() -> None:
+    # the one compiled step takes a C-contiguous float64 command; others are converted
+    sims = [Simulator(AF, dt=DT) for _ in range(4)]
+    u = np.asarray(sims[0].default_trim().u0, float) + [0.0, DEG, -DEG, 0.0, 0.1]
+    wide = np.zeros((5, 2))
+    wide[:, 0] = u  # a strided column
+    cmds = [u, list(u), wide[:, 0], u.astype(np.float32).astype(np.float64)]
+    navs = []
+    for sim, c in zip(sims, cmds, strict=True):
+        sim.reset()
+        for _ in range(20):
+            sim.step(c)
+        navs.append(sim.nav.copy())
+    np.testing.assert_array_equal(navs[1], navs[0])
+    np.testing.assert_array_equal(navs[2], navs[0])
+    sims[3].reset()
+    for _ in range(20):
+        sims[3].step(u.astype(np.float32))
+    np.testing.assert_array_equal(sims[3].nav, navs[3])
