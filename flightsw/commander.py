@@ -274,6 +274,7 @@ R_NO_MISSION = CommandResult(False, _TMP, "no valid mission loaded")
 R_NEEDS_CONFIRM = CommandResult(False, _DEN, "terminate needs confirm")
 R_NOT_IN_MISSION = CommandResult(False, _DEN, "not in mission mode")
 R_NOT_ESCALATION = CommandResult(False, _ACC, "failsafe: not an escalation (ignored)")
+R_SAME_REASON = CommandResult(False, _ACC, "failsafe: the same reason (ignored)")
 R_NO_FAILSAFE = CommandResult(False, _ACC, "no failsafe in force")
 R_ALREADY = tuple(CommandResult(False, _ACC, f"already in {n}") for n in MODE_NAMES)
 
@@ -511,6 +512,21 @@ class Commander:
                 mode = Mode.HOLD
             text = f"failsafe {ACTION_NAMES[action]}: {reason}"
             self._queue_change(t, mode, Cause.FAILSAFE, text, action, reason)
+            return CommandResult(True, _ACC, text)
+
+    def failsafe_reason_update(self, t: float, reason: str) -> CommandResult:
+        """The sources in force changed at the same level (one cleared while another
+        of that severity holds): the level and the mode stay, the reason is the new
+        one (recorded as a transition, so the log and the ground see who holds it)."""
+        _check_t(t)
+        with self._lock:
+            cur = self._next
+            if cur.failsafe == FailsafeAction.NONE:
+                return R_NO_FAILSAFE
+            if reason == cur.failsafe_reason:
+                return R_SAME_REASON
+            text = f"failsafe {ACTION_NAMES[cur.failsafe]}: {reason}"
+            self._queue_change(t, cur.mode, Cause.FAILSAFE, text, cur.failsafe, reason)
             return CommandResult(True, _ACC, text)
 
     def failsafe_clear(self, t: float, reason: str) -> CommandResult:

@@ -480,6 +480,8 @@ class FlightApp:
             com.failsafe_clear(t, fs.events[-1].source + " cleared")
             if level > FailsafeAction.NONE:
                 com.failsafe(t, level, fs.reason())
+        elif level > FailsafeAction.NONE:  # the sources swapped at the same level
+            com.failsafe_reason_update(t, fs.reason())
         self._fs_level = level
 
     def _clock(self, t: float) -> float:

@@ -308,6 +308,25 @@ def test_failsafe_hold_in_hold_raises_the_level_and_blocks_mission_until_cleared
     assert not c.failsafe_clear(6.0, "again").accepted
 
 
+def test_failsafe_sources_swapping_at_one_level_refresh_the_reason():
+    c = armed(HOLD)
+    c.failsafe(2.0, FS_HOLD, "link_lost")
+    c.tick(2.01)
+    # link_lost clears while surface_stuck (also hold) holds: same level, new reason
+    r = c.failsafe_reason_update(3.0, "surface_stuck: elevon_left")
+    assert (r.accepted, r.reason) == (True, "failsafe hold: surface_stuck: elevon_left")
+    st = c.tick(3.01)
+    assert (st.mode, st.changed, st.failsafe) == (HOLD, False, FS_HOLD)
+    assert c.history[-1].kind == Cause.FAILSAFE and c.history[-1].failsafe == FS_HOLD
+    r = c.set_mode(4.0, MISSION, mission_ok=True)
+    assert r.reason == "failsafe hold in force (surface_stuck: elevon_left)"
+    assert not c.failsafe_reason_update(5.0, "surface_stuck: elevon_left").accepted
+    c.failsafe_clear(6.0, "gone")
+    c.tick(6.01)
+    assert not c.failsafe_reason_update(7.0, "anything").accepted  # none in force
+    assert not c.pending
+
+
 def test_failsafe_never_arms():
     c = make()
     assert c.failsafe(1.0, FS_HOLD, "link lost").accepted
