@@ -50,15 +50,25 @@ sets:
   # Ours: LQ on the actuators through the control-effectiveness matrix, engine
   # lag as a state, integral action on altitude and cross-track (the along-track
   # position already integrates the speed error: a speed integrator would duplicate it).
+  # Issue 14 (docs/margins.md): the servo and engine states from the measured
+  # surface positions and thrust, and Bryson maxima chosen for the stability
+  # margins at the actuator inputs (a numerical search maximising the delay
+  # margin with every loop at least 6 dB / 45 deg at the worst schedule nodes):
+  # an expensive elevon (0.72 deg) and a tight vertical velocity (the pitch
+  # loop's low-frequency gain, its downward gain margin), a loose pitch rate,
+  # small servo-state maxima. The design before issue 14 is `ours-v1`.
   ours:
     model: actuator
     max_position_m: [3, 0.5, 0.3]
-    max_velocity_mps: [1, 1, 1]
-    max_euler_deg: [2, 2, 2]
-    max_rates_deg_s: [5, 5, 5]
+    max_velocity_mps: [1, 1, 0.22]
+    max_euler_deg: [0.65, 1.75, 2]
+    max_rates_deg_s: [2, 24, 2.2]
     max_thrust_state: 0.2
     integrators: {alt: 0.3, xtrack: 3.0}
-    max_inputs: {rudder_deg: 10, elevon_deg: 5, throttle: 0.3}
+    max_inputs: {rudder_deg: 1.4, elevon_deg: 0.72, throttle: 0.3}
+    max_actuator_deg: 3.2
+    max_actuator_rate_deg_s: 340
+    actuator_feedback: measured
   # Ours for turbulence (docs/turbulence.md): the Bryson maxima of `ours` but a
   # three times tighter altitude (0.1 m: with the flap as secondary pitch
   # effector there is the pitch authority for it; 0.3 m left the hold in
@@ -73,7 +83,42 @@ sets:
   #   weighted, so gust and pitch-rate noise do not drive the 120 deg/s limit
   #   (rate saturation of the unstable short-period loop is what departs);
   # - the flap also as a secondary pitch effector (allocation variant).
+  # Issue 14: the margins design of `ours` (measured actuator feedback, the same
+  # Bryson maxima but 0.3 m/s of vertical velocity), the command-rate weights
+  # loosened (rudder 20, elevon 300 deg/s: the command state rolls the loop off
+  # above crossover; 15 deg/s capped the pitch loop), and the measured gust low-passed (50 ms) before its
+  # feed-forward so the feed-forward does not drive the elevons' 120 deg/s rate
+  # limit (outside the stabilising loop: no effect on the margins). The design
+  # before issue 14 is `ours-gust-v1`.
   ours-gust:
+    model: actuator
+    max_position_m: [3, 0.5, 0.1]
+    max_velocity_mps: [1, 1, 0.3]
+    max_euler_deg: [0.65, 1.75, 2]
+    max_rates_deg_s: [2, 24, 2.2]
+    max_thrust_state: 0.2
+    integrators: {alt: 0.3, xtrack: 3.0}
+    max_inputs: {rudder_deg: 1.4, elevon_deg: 0.72, throttle: 0.3}
+    max_actuator_deg: 3.2
+    max_actuator_rate_deg_s: 340
+    disturbance: dryden
+    gust_filter_s: 0.05
+    max_command_rate: {rudder_deg_s: 20, elevon_deg_s: 300, throttle_per_s: 1.0}
+    actuator_feedback: measured
+    flap_trim_elevon_deg: 0.0
+    allocation_variant: flap-secondary
+  # The designs before issue 14 (the stability margins of docs/margins.md's
+  # first tables: the servo and engine states from the controller's models).
+  ours-v1:
+    model: actuator
+    max_position_m: [3, 0.5, 0.3]
+    max_velocity_mps: [1, 1, 1]
+    max_euler_deg: [2, 2, 2]
+    max_rates_deg_s: [5, 5, 5]
+    max_thrust_state: 0.2
+    integrators: {alt: 0.3, xtrack: 3.0}
+    max_inputs: {rudder_deg: 10, elevon_deg: 5, throttle: 0.3}
+  ours-gust-v1:
     model: actuator
     max_position_m: [3, 0.5, 0.1]
     max_velocity_mps: [1, 1, 1]

@@ -57,6 +57,15 @@ Actuator feedback (``actuator_feedback`` of the weight set)
     fresh measurement uses the internal models (which always run). The gain
     is the same.
 
+Gust feed-forward filter (``gust_filter_s`` of the weight set)
+    With a disturbance model the measured gust (inertial minus air-data
+    velocity) is fed forward through its gain columns. A first-order low-pass
+    of time constant ``gust_filter_s`` on the gust states (per tick, at the
+    control period) keeps the turbulence's high-frequency content from driving
+    the elevons into their rate limit: it lies outside the stabilising loop
+    (the gust is zero in the linearisation), so the stability margins do not
+    change. 0 (the default): unfiltered.
+
 Anti-windup
     Per channel: the altitude integrator holds while the allocator leaves
     longitudinal demand (X, Z or M) unmet, the cross-track integrator while
@@ -128,14 +137,20 @@ class LqAllocController(ControllerBase):
     actuator_model
         ``(natural frequency rad/s, damping)`` of the surfaces' servos, for
         a design with servo states (``d_rud`` ...); None without.
+    actuator_feedback
+        ``"model"`` or ``"measured"`` (see the module docstring).
+    gust_filter_s
+        Time constant (s) of the low-pass on the gust states; 0: none.
     """
 
     def __init__(self, schedule: GainSchedule, allocator: ConstrainedAllocator,
                  mass_kg: float, engine_tau_s: float, thrust_max_fn: Callable[[float], float],
                  actuator_model: tuple[float, float] | None = None,
                  stuck_allocator: ConstrainedAllocator | None = None,
-                 actuator_feedback: str = "model"):
+                 actuator_feedback: str = "model", gust_filter_s: float = 0.0):
         super().__init__(schedule)
+        if not (math.isfinite(gust_filter_s) and gust_filter_s >= 0.0):
+            raise ValueError(f"gust_filter_s must be finite and >= 0, got {gust_filter_s!r}")
         if actuator_feedback not in ("model", "measured"):
             raise ValueError(f"actuator_feedback must be 'model' or 'measured', got "
                              f"{actuator_feedback!r}")
@@ -206,6 +221,13 @@ class LqAllocController(ControllerBase):
         self._meas_fresh = False
         self._meas_dt = float(schedule.meta.get("dt") or 0.01)
         self.measured_ticks = 0  # ticks flown on measured actuator states
+        # first-order low-pass on the gust states before their feed-forward
+        # (per tick at the control period; 0: unfiltered)
+        self.gust_filter_s = float(gust_filter_s)
+        self._gust_a = (math.exp(-self._meas_dt / gust_filter_s) if gust_filter_s > 0
+                        else 0.0)
+        self._gust_f = np.zeros(3)
+        self._gust_f_init = False
 
     @staticmethod
     def _binding(allocator: ConstrainedAllocator, schedule: GainSchedule) -> dict:
@@ -345,9 +367,11 @@ class LqAllocController(ControllerBase):
         from flightsw.control.weights import load_weights
 
         name = schedule.meta.get("weights")
-        feedback = "model" if name is None else load_weights(name).actuator_feedback
+        w = None if name is None else load_weights(name)
         return cls(schedule, alloc, airframe.mass_kg, eng.time_constant_s, tmax, servo,
-                   stuck_allocator=stuck_alloc, actuator_feedback=feedback)
+                   stuck_allocator=stuck_alloc,
+                   actuator_feedback="model" if w is None else w.actuator_feedback,
+                   gust_filter_s=0.0 if w is None else w.gust_filter_s)
 
     def measure(self, act5: np.ndarray, thrust: float) -> None:
         """This tick's measured actuator positions (5, contract order) and thrust (N).
@@ -376,8 +400,24 @@ class LqAllocController(ControllerBase):
         self.act[:, 1] = 0.0
         self._meas_prev[:] = self._v_cmd
         self._meas_fresh = False
+        self._gust_f_init = False
 
     # ------------------------------------------------------------ compute
+    def _gust_states(self, x: np.ndarray, alpha: float, beta: float, vt: float | None,
+                     k: int) -> None:
+        super()._gust_states(x, alpha, beta, vt, k)
+        if self._gust_a == 0.0:
+            return
+        e, f = self.e, self._gust_f
+        if not self._gust_f_init:
+            f[:] = e[k:k + 3]
+            self._gust_f_init = True
+        else:
+            a = self._gust_a
+            for i in range(3):
+                f[i] = a * f[i] + (1.0 - a) * e[k + i]
+        e[k:k + 3] = f
+
     def _lookup(self, alt: float, mach: float) -> None:
         super()._lookup(alt, mach)
         if self.flap_alloc:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -43,6 +44,9 @@ class DesignWeights:
     # the controller's servo and engine states (:data:`ACTUATOR_FEEDBACK`); the
     # design (K) is the same either way
     actuator_feedback: str = "model"
+    # time constant (s) of a first-order low-pass on the measured gust before its
+    # feed-forward (outside the stabilising loop); 0: unfiltered
+    gust_filter_s: float = 0.0
 
     def _slot(self, key: str) -> tuple[str, tuple[int, ...]]:
         """Where a named Bryson maximum lives: (array, indices); ValueError if nowhere.
@@ -163,8 +167,17 @@ def _set(sec: Section, name: str) -> DesignWeights:
     feedback = "model"
     if _actuator_option(sec, model, "actuator_feedback", "actuator feedback"):
         feedback = sec.str("actuator_feedback", choices=ACTUATOR_FEEDBACK)
+    gust_filter = 0.0
+    if sec.has("gust_filter_s"):
+        if disturbance == "none":
+            raise ConfigError(sec.path, f"{sec.prefix}.gust_filter_s",
+                              "a gust filter needs a disturbance model (disturbance: dryden)")
+        gust_filter = sec.float("gust_filter_s")
+        if not (math.isfinite(gust_filter) and gust_filter >= 0.0):
+            raise ConfigError(sec.path, f"{sec.prefix}.gust_filter_s",
+                              f"must be a finite time constant >= 0 s, got {gust_filter}")
     return DesignWeights(name, model, state_max, inp, tuple(names), act_max, disturbance,
-                         rate_max, flap_trim, variant, feedback)
+                         rate_max, flap_trim, variant, feedback, gust_filter)
 
 
 def load_weights(name: str, path: str | Path = "lq") -> DesignWeights:

@@ -174,23 +174,31 @@ def test_linear_loop_reproduces_the_simulator(ours):
     assert r2["max_relative_error"] == pytest.approx(r1["max_relative_error"] / 2, rel=0.2)
 
 
-def test_sim_check_brackets_the_pitch_gain_margin(ours):
-    # the simulator's plant: the pitch loop's downward margin, flown just inside and outside
-    loop = M.node_loop("ours", 5000.0, 0.45, plant=M.SIM_PLANT, sched=ours)
+def test_sim_check_brackets_the_pitch_gain_margin():
+    # the simulator's plant: the pitch loop's downward margin, flown just inside and
+    # outside (the v1 design with the model feedback; the shipped design's check is in
+    # test_margins_design.py)
+    from flightsw.control.design import build_schedule
+    from flightsw.control.weights import load_weights
+    from src_common.config import load_airframe
+
+    v1 = build_schedule(load_airframe("default"), "lq-alloc", load_weights("ours-v1"),
+                        [5000.0], [0.45], 0.01)
+    loop = M.node_loop("ours-v1", 5000.0, 0.45, plant=M.SIM_PLANT, sched=v1)
     n = M.analyse(loop, output_disk=False)
     k = 10 ** (-n["inputs"]["pitch"]["gm_down_db"] / 20)
-    inside = M.sim_check("ours", "pitch", k * 1.04, duration_s=3.0, sched=ours)
-    outside = M.sim_check("ours", "pitch", k * 0.96, duration_s=3.0, sched=ours)
+    inside = M.sim_check("ours-v1", "pitch", k * 1.04, duration_s=3.0, sched=v1)
+    outside = M.sim_check("ours-v1", "pitch", k * 0.96, duration_s=3.0, sched=v1)
     assert inside["growth"] < 1.0 < outside["growth"]
 
 
 def test_cli_json_reproduces_the_issue_table(capsys):
-    # issue 14's figures for ours at 5000 m Mach 0.45, from an earlier, independent
+    # issue 14's figures for ours (now ours-v1) at 5000 m Mach 0.45, from an earlier, independent
     # analysis: pitch +7.6 / -3.2 dB, 24.0 deg; elevon +10.0 / -5.7 dB, 35.2 deg;
     # rudder 43.6 deg; disk +-3.2 dB / +-20.8 deg; delay 20.1 ms
     from flightsw.margins_cli import main
 
-    rc = main(["--weights", "ours", "--alt", "5000", "--mach", "0.45", "--json",
+    rc = main(["--weights", "ours-v1", "--alt", "5000", "--mach", "0.45", "--json",
                "--no-output-disk"])
     out = json.loads(capsys.readouterr().out)
     assert rc == 1  # MIL-F-9490D not met
