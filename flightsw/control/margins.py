@@ -62,11 +62,12 @@ INPUTS = ("rudder", "elevon_left", "elevon_right", "flap", "throttle")
 #: loops reported: the inputs and the elevon combinations (pitch: symmetric, roll: antisymmetric)
 LOOPS = ("rudder", "elevon_left", "elevon_right", "flap", "throttle", "pitch", "roll")
 PLANTS = ("physical", "sim-step")
-#: the plant structure of the simulator in this tree (``sim.model.Simulator.step``
-#: advances the servos and engine first and holds their end-of-step values over the
-#: RK4 step): what the nonlinear checks (:func:`sim_check`, :func:`check_loop`) fly.
-#: "physical" once the simulator integrates them within the step.
-SIM_PLANT = "sim-step"
+#: the plant structure of the simulator in this tree: what the nonlinear checks
+#: (:func:`sim_check`, :func:`check_loop`) fly. ``sim.model.Simulator.step``
+#: integrates the servos and engine with the rigid body (each RK4 stage at its own
+#: time), the physical plant; "sim-step" is the simulator before that (servos and
+#: engine advanced first, their end-of-step values held over the RK4 step).
+SIM_PLANT = "physical"
 #: how the controller gets its servo and engine states: its internal models driven by
 #: its own commands (today), or the measured positions and thrust with the rate the
 #: backward difference of the measured positions ("measured"), the internal model's
