@@ -16,7 +16,17 @@ from flightsw.control.thesis_pinv import ThesisPinvController
 from flightsw.guidance import load_mission
 from flightsw.scenario import load_scenario, schedule_for, start_state
 from src_common.config import load_airframe
-from src_common.state import ACT_NAMES, NAV_ALPHA, NAV_ALT, NAV_BETA, NAV_MACH, NAV_VT, NAV_X
+from src_common.state import (
+    ACT_NAMES,
+    NAV_ACT,
+    NAV_ALPHA,
+    NAV_ALT,
+    NAV_BETA,
+    NAV_MACH,
+    NAV_THRUST,
+    NAV_VT,
+    NAV_X,
+)
 
 CLASSES = {"thesis-force": ThesisForceController, "thesis-pinv": ThesisPinvController,
            "lq-alloc": LqAllocController}
@@ -34,8 +44,13 @@ def _sched(hold, arch):
                         scn.dt)
 
 
-def _nav(xs: np.ndarray, dz: float = 0.0) -> np.ndarray:
+def _nav(xs: np.ndarray, dz: float = 0.0, tr=None) -> np.ndarray:
+    """The nav vector at ``xs`` (``dz`` m lower); with the trim ``tr`` its surfaces and
+    thrust measured at the trim (the shipped designs fly measured actuator feedback)."""
     nav = np.zeros(26)
+    if tr is not None:
+        nav[NAV_ACT] = tr.u0
+        nav[NAV_THRUST] = tr.thrust
     x = xs.copy()
     x[2] += dz
     nav[NAV_X] = x
@@ -71,11 +86,11 @@ def test_allocation_leaves_the_states_and_advance_moves_them(hold):
     u0 = np.asarray(tr.u0, float)
     chain.reset(u0)
     chain.guide(0.0)
-    chain.compute(_nav(xs))
+    chain.compute(_nav(xs, tr=tr))
     chain.allocate_commands(scn.dt)
     chain.advance(scn.dt)
     chain.guide(scn.dt)
-    chain.compute(_nav(xs, dz=-0.05))  # 5 cm high: a demand the allocator meets
+    chain.compute(_nav(xs, dz=-0.05, tr=tr))  # 5 cm high: a demand the allocator meets
     ctrl = chain.ctrl
     z0, thr0 = ctrl.z.copy(), ctrl.thr_est
     chain.allocate_commands(scn.dt)

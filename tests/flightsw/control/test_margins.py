@@ -132,9 +132,13 @@ def ours():
 
 
 def test_linear_controller_reproduces_the_controller(ours):
-    # LqAllocController + ConstrainedAllocator, 400 ticks of a small random nav walk
+    # LqAllocController + ConstrainedAllocator, 400 ticks of a small random nav walk;
+    # small enough for the unsaturated region the linear loop is (the shipped `ours`
+    # with measured feedback commands 2.5 deg at a 1e-4 walk, and the servo model's
+    # rate limit then binds: 5e-3)
     for fb in ("model", "measured"):
-        r = M.check_controller("ours", n_ticks=400, actuator_feedback=fb, sched=ours)
+        r = M.check_controller("ours", n_ticks=400, actuator_feedback=fb, sched=ours,
+                               scale=1e-5)
         assert r["max_command"] > 1e-3  # it moved
         assert r["relative_error"] < 1e-6, fb
 
