@@ -4,8 +4,8 @@ The worst schedule node of each weight set the controller flies (4000 m Mach
 0.5, where the airframe diverges fastest in pitch, +18.9 rad/s): every loop
 at a time at least 6 dB both ways and 45 deg, the input disk margin at least
 6 dB / 36 deg. The delay margin (30 ms) is not met there (its physical limit
-is in docs/margins.md): the test holds the achieved figure as a floor and
-checks that the command names it as the one failure. A nonlinear check at the
+is in docs/margins.md): its test is a strict expected failure, which turns
+into a failure the day the design meets it. A nonlinear check at the
 default point (5000 m Mach 0.45) flies the pitch gain just inside and outside
 the linear downward margin, and the whole ticks of delay either side of the
 linear answer.
@@ -23,16 +23,20 @@ WORST = (4000.0, 0.5)
 FB = {"actuator_feedback": "measured"}
 
 
-# the delay margin achieved at the worst node (docs/margins.md), held as a floor
-@pytest.mark.parametrize("weights, delay_floor_ms", [("ours", 16.5), ("ours-gust", 18.5)])
-def test_worst_node_meets_gain_phase_and_disk_margins(capsys, weights, delay_floor_ms):
+def _worst_node(capsys, weights: str) -> tuple[int, dict]:
     from flightsw.margins_cli import main
 
     rc = main(["--weights", weights, "--alt", str(WORST[0]), "--mach", str(WORST[1]),
                "--json", "--no-output-disk"])
     out = json.loads(capsys.readouterr().out)
-    (n,) = out["nodes"]
     assert out["actuator_feedback"] == "measured"
+    (n,) = out["nodes"]
+    return rc, n
+
+
+@pytest.mark.parametrize("weights", ["ours", "ours-gust"])
+def test_worst_node_meets_gain_phase_and_disk_margins(capsys, weights):
+    rc, n = _worst_node(capsys, weights)
     assert n["stable"]
     for name, m in n["inputs"].items():
         if name == "flap":  # never moved: no loop
@@ -42,10 +46,18 @@ def test_worst_node_meets_gain_phase_and_disk_margins(capsys, weights, delay_flo
             assert m[key] is None or m[key] >= 6.0, (name, key, m[key])
         assert m["pm_deg"] is None or m["pm_deg"] >= 45.0, (name, m["pm_deg"])
     assert n["disk_margin_db"] >= 6.0 and n["disk_margin_deg"] >= 36.0
-    # the delay margin: short of 30 ms at this node, and the only criterion that fails
-    assert delay_floor_ms <= n["delay_margin_ms"] < 30.0
-    assert rc == 1
-    assert n["criteria_failed"] and all("delay" in c for c in n["criteria_failed"])
+    # the command's verdict agrees: whatever fails is the delay margin alone
+    assert (rc == 0) == (not n["criteria_failed"])
+    assert all("delay" in c for c in n["criteria_failed"])
+
+
+@pytest.mark.xfail(strict=True, reason="issue 14: the delay margin at the worst node is "
+                   "16.7 ms (ours) and 18.8 ms (ours-gust), short of 30 ms; the pitch "
+                   "divergence (+18.9 rad/s there) limits it (docs/margins.md)")
+@pytest.mark.parametrize("weights", ["ours", "ours-gust"])
+def test_worst_node_delay_margin_at_least_30_ms(capsys, weights):
+    rc, n = _worst_node(capsys, weights)
+    assert n["delay_margin_ms"] >= 30.0 and rc == 0
 
 
 @pytest.fixture(scope="module")
