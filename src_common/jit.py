@@ -29,3 +29,17 @@ def njit(*args, **kwargs):
     if len(args) == 1 and callable(args[0]) and not kwargs:
         return args[0]
     return lambda f: f
+
+
+@njit
+def clip_into(x, lo, hi, out):
+    """``np.clip(x, lo, hi, out=out)`` elementwise as numpy computes it (NaN passes;
+    ``max`` then ``min``, taking the bound unless ``x`` is strictly inside), without
+    numpy's Python-level wrapper (about 5 us a call): for 1-D arrays on a tick path."""
+    for i in range(x.shape[0]):
+        v = x[i]
+        if not (v != v or v > lo[i]):
+            v = lo[i]
+        if not (v != v or v < hi[i]):
+            v = hi[i]
+        out[i] = v

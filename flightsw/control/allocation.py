@@ -57,7 +57,7 @@ from pathlib import Path
 import numpy as np
 
 from src_common.config import ConfigError, Section, load_yaml, resolve_config
-from src_common.jit import njit
+from src_common.jit import clip_into, njit
 from src_common.state import ACT_NAMES
 
 DEG = math.pi / 180.0
@@ -357,19 +357,6 @@ def _abs_max(x: np.ndarray) -> float:
             if a != a:
                 return a
     return m
-
-
-@njit
-def _clip(x, lo, hi, out):
-    """``np.clip(x, lo, hi, out=out)`` elementwise as numpy does it: NaN passes,
-    ``max`` then ``min`` taking the bound unless ``x`` is strictly inside."""
-    for i in range(x.shape[0]):
-        v = x[i]
-        if not (v != v or v > lo[i]):
-            v = lo[i]
-        if not (v != v or v < hi[i]):
-            v = hi[i]
-        out[i] = v
 
 
 @njit
@@ -727,14 +714,14 @@ class _AllocatorBase:
 
     def _hold(self) -> AllocationResult:
         res = self.result
-        _clip(self._uprev, res.lo, res.hi, res.u)
+        clip_into(self._uprev, res.lo, res.hi, res.u)
         res.tau[:] = 0.0
         self._finish(rejected=True)
         return res
 
     def _finish(self, rejected: bool = False) -> None:
         res = self.result
-        _clip(res.u, res.lo, res.hi, res.u)  # exact containment, whatever happened
+        clip_into(res.u, res.lo, res.hi, res.u)  # exact containment, whatever happened
         np.dot(self.B, res.u, out=res.achieved)
         res.achieved -= self._bu0()
         if rejected:

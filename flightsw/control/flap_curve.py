@@ -21,21 +21,6 @@ def curve_at(curve: np.ndarray, grid: np.ndarray, f: float, value: np.ndarray,
              slope: np.ndarray | None) -> None:
     """Linear interpolation of a (nf, 6) curve on a uniform ``grid`` at ``f`` (clamped).
 
-    See :func:`_curve_at_py` (the same operations, compiled; a non-finite ``f``
-    takes the Python path and its error).
-    """
-    if not math.isfinite(f):
-        _curve_at_py(curve, grid, f, value, slope)
-    elif slope is None:
-        _curve_at_jit(curve, grid, float(f), value, value, False)
-    else:
-        _curve_at_jit(curve, grid, float(f), value, slope, True)
-
-
-def _curve_at_py(curve: np.ndarray, grid: np.ndarray, f: float, value: np.ndarray,
-             slope: np.ndarray | None) -> None:
-    """Linear interpolation of a (nf, 6) curve on a uniform ``grid`` at ``f`` (clamped).
-
     Parameters
     ----------
     curve
@@ -48,26 +33,23 @@ def _curve_at_py(curve: np.ndarray, grid: np.ndarray, f: float, value: np.ndarra
         Out: the loads at ``f`` (6,).
     slope
         Out, if given: the derivative of the segment ``f`` lies on (6,).
+
+    Raises
+    ------
+    ValueError
+        ``f`` is not finite.
     """
-    g0 = grid[0]
-    dg = grid[1] - grid[0]
-    n = grid.shape[0]
-    k = int((f - g0) / dg)
-    k = 0 if k < 0 else (n - 2 if k > n - 2 else k)
-    t = f - (g0 + k * dg)
-    if f < g0:
-        t = 0.0
-    elif f > grid[n - 1]:
-        t = dg
-    for r in range(6):
-        s = (curve[k + 1, r] - curve[k, r]) / dg
-        value[r] = curve[k, r] + s * t
-        if slope is not None:
-            slope[r] = s
+    if not math.isfinite(f):
+        raise ValueError(f"flap deflection must be finite, got {f!r}")
+    if slope is None:
+        _curve_at(curve, grid, float(f), value, value, False)
+    else:
+        _curve_at(curve, grid, float(f), value, slope, True)
 
 
 @njit
-def _curve_at_jit(curve, grid, f, value, slope, want_slope):
+def _curve_at(curve, grid, f, value, slope, want_slope):
+    """:func:`curve_at`'s loop, compiled (plain Python without numba)."""
     g0 = grid[0]
     dg = grid[1] - grid[0]
     n = grid.shape[0]

@@ -22,21 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from src_common.jit import njit
+from src_common.jit import clip_into
 from src_common.state import ACT_NAMES, N_ACT, N_NAV, THROTTLE
-
-
-@njit
-def _clip(x, lo, hi, out):
-    """``np.clip(x, lo, hi, out=out)`` as numpy computes it (NaN passes; the bound
-    unless strictly inside), without its Python-level wrapper."""
-    for i in range(x.shape[0]):
-        v = x[i]
-        if not (v != v or v > lo[i]):
-            v = lo[i]
-        if not (v != v or v < hi[i]):
-            v = hi[i]
-        out[i] = v
 
 
 class HalError(RuntimeError):
@@ -209,7 +196,7 @@ class Hal(ABC):
         if u5.shape != (N_ACT,) or not math.isfinite(float(u5.sum())):
             self.failsafe("non-finite command")
             return
-        _clip(u5, self.limits.lo, self.limits.hi, self._out)
+        clip_into(u5, self.limits.lo, self.limits.hi, self._out)
         try:
             self._emit(self._out)
         except (OSError, HalError) as exc:
