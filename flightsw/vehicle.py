@@ -186,11 +186,12 @@ class FlightApp:
         self.sched = schedule
         self.mission = load_mission(spec.mission)
         self._trim_ff = trim_feedforward_for(self.arch)
-        # the stuck-surface detector needs measured surface positions: off on a
-        # binding whose nav echoes the commands (as configured elsewhere)
+        # the stuck-surface detector and the measured actuator feedback need measured
+        # surface positions: off on a binding whose nav echoes the commands
+        feedback = getattr(hal, "surface_feedback", True)
         self.chain = ControlChain(self.af, self.sched, self.mission, self._trim_ff,
-                                  detect_stuck=None if getattr(hal, "surface_feedback", True)
-                                  else False)
+                                  detect_stuck=None if feedback else False,
+                                  surface_feedback=feedback)
         self._guide_ff = self.chain.guidance.ff  # guidance's feed-forward, updated in place
         from flightsw.commander import default_vehicle_config
         from src_common.config import load_yaml

@@ -81,9 +81,13 @@ class ControlChain:
     """Guidance, controller and allocator of one architecture over one mission."""
 
     def __init__(self, airframe, sched: GainSchedule, mission, trim_feedforward: bool = True,
-                 detect_stuck: bool | None = None):
+                 detect_stuck: bool | None = None, surface_feedback: bool = True):
         """``detect_stuck``: run the stuck-surface detector (None: ``stuck.detect`` of
-        ``config/control/allocation.yaml``); only with real surface feedback."""
+        ``config/control/allocation.yaml``); only with real surface feedback.
+        ``surface_feedback``: the nav vector's actuator positions are measured (False
+        on a binding whose nav echoes the commands: a weight set with
+        ``actuator_feedback: measured`` then flies its internal servo and engine
+        models, never the echo as a measurement)."""
         from flightsw.guidance import Guidance
         from src_common.atmosphere import isa
 
@@ -106,7 +110,8 @@ class ControlChain:
         self.ctrl.gust_ref = self.guidance.gust_ref
         # a weight set with actuator_feedback: measured flies the measured surface
         # positions and thrust in the LQ's servo and engine states (docs/margins.md)
-        self._measured = getattr(self.ctrl, "actuator_feedback", "model") == "measured"
+        self._measured = (surface_feedback
+                          and getattr(self.ctrl, "actuator_feedback", "model") == "measured")
         self.resolver = None
         self.x_ref = self.guidance.x_ref
         self.gamma = 0.0
