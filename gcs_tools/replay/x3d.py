@@ -89,10 +89,24 @@ def _face(name: str, poly: list, colour: str, origin: list | None = None) -> str
             f'<Coordinate point="{_rows(p, "%.5f")}"/></IndexedFaceSet></Shape>')
 
 
+#: at most this many grid lines each way: a flight that departed (a position
+#: running to 1e30 m) gets wider cells, not a grid that cannot be allocated
+MAX_GRID_LINES = 200
+
+
 def _grid(frames: Frames, cell: float = 1000.0) -> str:
-    """Lines at altitude 0 (D = 0) in whole cells over the flight's horizontal extent."""
-    n0, e0 = np.floor(np.nanmin(frames.pos[:, :2], axis=0) / cell) - 2
-    n1, e1 = np.ceil(np.nanmax(frames.pos[:, :2], axis=0) / cell) + 2
+    """Lines at altitude 0 (D = 0) in whole cells over the flight's horizontal extent
+    (positions that are not finite left out; cells widened by powers of ten to keep
+    at most :data:`MAX_GRID_LINES` lines each way)."""
+    ne = frames.pos[:, :2]
+    ne = ne[np.all(np.isfinite(ne), axis=1)]
+    if ne.size == 0:
+        ne = np.zeros((1, 2))
+    lo, hi = ne.min(axis=0), ne.max(axis=0)
+    while float(np.max((hi - lo) / cell)) + 5 > MAX_GRID_LINES:
+        cell *= 10.0
+    n0, e0 = np.floor(lo / cell) - 2
+    n1, e1 = np.ceil(hi / cell) + 2
     pts, idx = [], []
     for n in np.arange(n0, n1 + 1):
         idx += [len(pts), len(pts) + 1, -1]

@@ -518,3 +518,20 @@ def test_replay_in_headless_chromium_shows_the_aircraft_and_the_slider_moves_it(
         assert not errors, errors
     finally:
         cr.close()
+
+
+def test_a_departed_flights_x3d_grid_stays_bounded(flight_log):
+    # a flight that departed runs its position to 1e30 m (or NaN): the replay is still
+    # written, its ground grid widened, not sized by the runaway (it was an allocation
+    # error that stopped `flightsw sitl` at its replay step)
+    import dataclasses
+
+    from gcs_tools.replay.x3d import MAX_GRID_LINES, _grid
+
+    f = load_frames(flight_log, 20)
+    pos = f.pos.copy()
+    pos[-3:, 0] = [1e12, 1e30, np.nan]
+    g = _grid(dataclasses.replace(f, pos=pos))
+    lines = g.split('coordIndex="')[1].split('"')[0].split().count("-1")
+    assert 4 <= lines <= 2 * MAX_GRID_LINES
+    assert "nan" not in g.lower() and "inf" not in g.lower()
