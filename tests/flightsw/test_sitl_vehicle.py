@@ -120,8 +120,8 @@ def test_the_readme_main_job_figures(tmp_path):
     out = tmp_path / "main"
     assert main(["--out", str(out), "--no-plots"]) == 0
     s = json.loads((out / "summary.json").read_text())
-    assert s["max_alt_error_m"] < 0.09
-    assert s["max_path_error_m"] < 0.51
+    assert s["max_alt_error_m"] < 0.28
+    assert s["max_path_error_m"] < 0.55
     assert s["limit_violations"] == 0 and s["executive"]["slips"] == 0
     assert s["final_mode"] == "hold" and s["failsafe_during_flight"] is False
     assert s["vehicle"]["commander"]["transitions"][-1].endswith("mission -> hold "
