@@ -13,6 +13,9 @@ linear answer.
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import io
 import json
 
 import pytest
@@ -23,20 +26,25 @@ WORST = (4000.0, 0.5)
 FB = {"actuator_feedback": "measured"}
 
 
-def _worst_node(capsys, weights: str) -> tuple[int, dict]:
+@functools.cache
+def _worst_node(weights: str) -> tuple[int, dict]:
+    """``flightsw margins --json`` at the worst node (once per weight set: the met
+    criteria and the delay margin's expected failure read the same run)."""
     from flightsw.margins_cli import main
 
-    rc = main(["--weights", weights, "--alt", str(WORST[0]), "--mach", str(WORST[1]),
-               "--json", "--no-output-disk"])
-    out = json.loads(capsys.readouterr().out)
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main(["--weights", weights, "--alt", str(WORST[0]), "--mach", str(WORST[1]),
+                   "--json", "--no-output-disk"])
+    out = json.loads(buf.getvalue())
     assert out["actuator_feedback"] == "measured"
     (n,) = out["nodes"]
     return rc, n
 
 
 @pytest.mark.parametrize("weights", ["ours", "ours-gust"])
-def test_worst_node_meets_gain_phase_and_disk_margins(capsys, weights):
-    rc, n = _worst_node(capsys, weights)
+def test_worst_node_meets_gain_phase_and_disk_margins(weights):
+    rc, n = _worst_node(weights)
     assert n["stable"]
     for name, m in n["inputs"].items():
         if name == "flap":  # never moved: no loop
@@ -51,12 +59,13 @@ def test_worst_node_meets_gain_phase_and_disk_margins(capsys, weights):
     assert all("delay" in c for c in n["criteria_failed"])
 
 
-@pytest.mark.xfail(strict=True, reason="issue 14: the delay margin at the worst node is "
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="issue 14: the delay margin at the worst node is "
                    "16.7 ms (ours) and 18.8 ms (ours-gust), short of 30 ms; the pitch "
                    "divergence (+18.9 rad/s there) limits it (docs/margins.md)")
 @pytest.mark.parametrize("weights", ["ours", "ours-gust"])
-def test_worst_node_delay_margin_at_least_30_ms(capsys, weights):
-    rc, n = _worst_node(capsys, weights)
+def test_worst_node_delay_margin_at_least_30_ms(weights):
+    rc, n = _worst_node(weights)
     assert n["delay_margin_ms"] >= 30.0 and rc == 0
 
 
