@@ -135,7 +135,7 @@ class GainSchedule:
         """
         i, j, fa, fm = self._weights(alt, mach)
         P, v, row, tmp = self._packed()
-        _blend_row(P, i, j, fa, fm, row, tmp)
+        _blend_span(P, i, j, fa, fm, row, 0, row.shape[0], tmp)
         np.copyto(K_out, v[0])
         np.copyto(x_out, v[1])
         np.copyto(u_out, v[2])
@@ -160,10 +160,10 @@ class GainSchedule:
                                          np.ascontiguousarray(self.D_flap.reshape(na, nm, -1)),
                                          np.empty(out.size))
         if out.flags.c_contiguous and out.dtype == np.float64:
-            _blend_row(c[1], i, j, fa, fm, out.reshape(-1), c[2])
+            _blend_span(c[1], i, j, fa, fm, out.reshape(-1), 0, out.size, c[2])
         else:
             flat = np.empty(out.size)
-            _blend_row(c[1], i, j, fa, fm, flat, c[2])
+            _blend_span(c[1], i, j, fa, fm, flat, 0, out.size, c[2])
             out[...] = flat.reshape(out.shape)
 
     def _blend(self, arr: np.ndarray, i: int, j: int, fa: float, fm: float,
@@ -266,35 +266,6 @@ def _blend_row_np(P: np.ndarray, i: int, j: int, fa: float, fm: float, out: np.n
     out += tmp
 
 
-def _blend_row_jit():
-    from src_common.jit import HAVE_NUMBA, njit
-
-    if not HAVE_NUMBA:
-        return _blend_row_np
-
-    @njit
-    def blend(P, i, j, fa, fm, out, tmp):
-        # the numpy version's operations, element by element, in its order
-        i1 = i + 1 if i + 1 < P.shape[0] else i
-        j1 = j + 1 if j + 1 < P.shape[1] else j
-        w00 = (1 - fa) * (1 - fm)
-        w01 = (1 - fa) * fm
-        w10 = fa * (1 - fm)
-        w11 = fa * fm
-        for k in range(out.shape[0]):
-            v = P[i, j, k] * w00
-            v = v + P[i, j1, k] * w01
-            v = v + P[i1, j, k] * w10
-            out[k] = v + P[i1, j1, k] * w11
-
-    return blend
-
-
-#: ``out = P[i,j] w00 + P[i,j1] w01 + P[i1,j] w10 + P[i1,j1] w11`` (a compiled loop
-#: with numba, else numpy; the same operations in the same order either way)
-_blend_row = _blend_row_jit()
-
-
 def _blend_span_np(P: np.ndarray, i: int, j: int, fa: float, fm: float, out: np.ndarray,
                    k0: int, k1: int, tmp: np.ndarray) -> None:
     _blend_row_np(P[:, :, k0:k1], i, j, fa, fm, out[k0:k1], tmp[k0:k1])
@@ -323,5 +294,7 @@ def _blend_span_jit():
     return blend
 
 
-#: :data:`_blend_row` over ``out[k0:k1]`` only
+#: ``out[k] = P[i,j,k] w00 + P[i,j1,k] w01 + P[i1,j,k] w10 + P[i1,j1,k] w11`` for k in
+#: ``k0:k1`` (a compiled loop with numba, else numpy; the same operations in the same
+#: order either way); ``k0, k1 = 0, out.shape[0]`` blends the whole row
 _blend_span = _blend_span_jit()
