@@ -28,6 +28,11 @@ class ConfigError(ValueError):
         self.problem = problem
         super().__init__(f"{self.path}: key '{key}': {problem}")
 
+    def __reduce__(self):
+        # picklable with its three arguments: a ConfigError raised in a worker
+        # process (scenario matrices, campaigns) reaches the parent as itself
+        return (type(self), (self.path, self.key, self.problem))
+
 
 def config_dir() -> Path:
     """The ``config/`` folder (installed package data, or the repository checkout's)."""

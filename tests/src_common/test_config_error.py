@@ -1,0 +1,26 @@
+"""ConfigError crosses process boundaries intact (scenario matrices and campaigns run
+their flights in worker processes)."""
+
+import pickle
+from concurrent.futures import ProcessPoolExecutor
+
+import pytest
+
+from src_common.config import ConfigError
+
+
+def _raise(key: str) -> None:
+    raise ConfigError("config/control/allocation.yaml", key, "must be > 0, got -1")
+
+
+def test_config_error_pickles_with_its_file_and_key():
+    e = pickle.loads(pickle.dumps(ConfigError("a.yaml", "stuck.persist_s", "must be > 0")))
+    assert isinstance(e, ConfigError)
+    assert (e.path, e.key, e.problem) == ("a.yaml", "stuck.persist_s", "must be > 0")
+    assert str(e) == "a.yaml: key 'stuck.persist_s': must be > 0"
+
+
+def test_config_error_raised_in_a_worker_reaches_the_parent():
+    with ProcessPoolExecutor(1) as pool:
+        with pytest.raises(ConfigError, match=r"allocation\.yaml: key 'stuck\.x'"):
+            pool.submit(_raise, "stuck.x").result()
