@@ -71,6 +71,11 @@ stuck:
   # weight set `ours`): the split flap takes pitch (5.7: the fifth control
   # makes up for the lost one). "" to fly the configured one.
   allocation_variant: flap-secondary
+  # when the last stuck surface is freed, that allocation flies on (the flap
+  # preferring its trim, the freed elevons taking the pitch back at their
+  # rates) until the flap is within this of its trim; then the configured
+  # allocation takes over without a step in the flap command
+  release_flap_deg: 0.05
 
 # Variants, merged over the settings above (mappings key by key, lists replaced)
 # when a weight set names one (`allocation_variant` in config/control/lq.yaml).

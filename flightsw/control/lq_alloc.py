@@ -147,7 +147,8 @@ class LqAllocController(ControllerBase):
                  mass_kg: float, engine_tau_s: float, thrust_max_fn: Callable[[float], float],
                  actuator_model: tuple[float, float] | None = None,
                  stuck_allocator: ConstrainedAllocator | None = None,
-                 actuator_feedback: str = "model", gust_filter_s: float = 0.0):
+                 actuator_feedback: str = "model", gust_filter_s: float = 0.0,
+                 release_flap_rad: float = 0.0):
         super().__init__(schedule)
         if not (math.isfinite(gust_filter_s) and gust_filter_s >= 0.0):
             raise ValueError(f"gust_filter_s must be finite and >= 0, got {gust_filter_s!r}")
@@ -211,6 +212,10 @@ class LqAllocController(ControllerBase):
             self._lq_of_act[a] = j
         self._flap_stuck = False  # the flap stuck and not allocated: command it there
         self._n_stuck = 0
+        # freeing the last stuck surface: the stuck-surface allocation flies on until
+        # its flap command is within release_flap_rad of trim (no flap step)
+        self.release_flap_rad = float(release_flap_rad)
+        self._releasing = False
         # measured actuator feedback (measure()): positions of the servo surfaces
         # (virtual elevons) this tick and last, the flap, the thrust
         self.actuator_feedback = actuator_feedback
@@ -281,7 +286,10 @@ class LqAllocController(ControllerBase):
         around it; the LQ's command and servo-model states for it are set at
         the position, at rest. With a four-input allocation the stuck-surface
         allocator (the flap as secondary pitch effector, ``stuck.allocation_variant``)
-        is flown while any surface is stuck.
+        is flown while any surface is stuck, and after the last one is freed until
+        its flap command is back within ``stuck.release_flap_deg`` of trim (the
+        flap returns at its rate as the freed surfaces take pitch back; a step
+        to trim lost the aircraft).
         """
         if not 0 <= int(i) < 4:
             raise ValueError(f"surface index {i} outside 0..3 (rudder, elevon_left, "
@@ -296,14 +304,13 @@ class LqAllocController(ControllerBase):
             self.stuck_position[i] = float(position)
         self._n_stuck = int(np.count_nonzero(self.stuck))
         k = 1 if self._n_stuck else 0
-        if k != self._binding_k:
-            old = self.allocator
-            for j in range(4):
-                a = self._a_of_act[j]
-                if a >= 0:
-                    old.pin(a, None)
-            self._bind(k)
-            np.take(self.u_cmd, self._act_a, out=self._u_alloc)
+        self._releasing = False
+        if k == 0 and self._binding_k == 1 and self._flap_away():
+            # the last surface freed while the stuck-surface allocation has the
+            # flap away from its trim: fly it on until the flap is back (allocate())
+            self._releasing = True
+        elif k != self._binding_k:
+            self._switch_binding(k)
         # pins of the allocator flown
         al = self.allocator
         for j in range(4):
@@ -326,6 +333,24 @@ class LqAllocController(ControllerBase):
             self.act[j, 0] = p
             self.act[j, 1] = 0.0
 
+    def _switch_binding(self, k: int) -> None:
+        old = self.allocator
+        for j in range(4):
+            a = self._a_of_act[j]
+            if a >= 0:
+                old.pin(a, None)
+        self._bind(k)
+        np.take(self.u_cmd, self._act_a, out=self._u_alloc)
+
+    def _flap_away(self) -> bool:
+        """The flown allocation moves the flap and the configured one does not, and
+        the flap's command is further from its trim than ``release_flap_rad``."""
+        b0 = self._bindings[0]
+        if not self.flap_alloc or b0["flap_alloc"]:
+            return False
+        f = self._flap
+        return abs(self.u_cmd[f] - self.u_trim[f]) > self.release_flap_rad
+
     @classmethod
     def for_airframe(cls, schedule: GainSchedule, airframe) -> LqAllocController:
         """With the schedule's allocation (:func:`allocation_config_for`) and the airframe's
@@ -335,6 +360,7 @@ class LqAllocController(ControllerBase):
         from src_common.engine import engine_params, max_thrust
 
         acfg = allocation_config_for(schedule)
+        stuck_cfg = load_stuck_config()
 
         def make(cfg: AllocationConfig) -> ConstrainedAllocator:
             # set every tick from the schedule; the flap's from its load curve
@@ -346,7 +372,7 @@ class LqAllocController(ControllerBase):
         alloc = make(acfg)
         # flown while a surface is stuck: with the flap, if the configured one has none
         stuck_alloc = None
-        variant = load_stuck_config().allocation_variant
+        variant = stuck_cfg.allocation_variant
         if "flap" not in acfg.inputs and variant:
             scfg = load_allocation_config(variant=variant)
             if "flap" not in scfg.inputs:
@@ -369,7 +395,7 @@ class LqAllocController(ControllerBase):
         name = schedule.meta.get("weights")
         w = None if name is None else load_weights(name)
         return cls(schedule, alloc, airframe.mass_kg, eng.time_constant_s, tmax, servo,
-                   stuck_allocator=stuck_alloc,
+                   stuck_allocator=stuck_alloc, release_flap_rad=stuck_cfg.release_flap_rad,
                    actuator_feedback="model" if w is None else w.actuator_feedback,
                    gust_filter_s=0.0 if w is None else w.gust_filter_s)
 
@@ -517,6 +543,10 @@ class LqAllocController(ControllerBase):
         np.take(self._u_lq, self._servo_lq, out=self._v_cmd)
         self.unmet[:] = a.unmet
         self._unmet_flags(a.unmet)
+        if self._releasing and not self._flap_away():
+            # the flap is back at its trim: the configured allocation takes over
+            self._releasing = False
+            self._switch_binding(0)
         if self._n_stuck and not a.saturated.any():
             # with a surface pinned the remaining inputs cannot reproduce every
             # axis of the LQ's demand (lift, with the flap standing in for an

@@ -91,6 +91,10 @@ class StuckConfig:
     allocation_variant : str
         The allocation flown while a surface is stuck when the configured one
         has no flap (a variant of ``allocation.yaml`` with the flap; "" for none).
+    release_flap_rad : float
+        When the last stuck surface is freed, that allocation is flown on until
+        its flap command is back within this of its trim, so the hand-back to
+        the configured allocation (flap at trim) is no step.
     source : str
         The file.
     """
@@ -101,6 +105,7 @@ class StuckConfig:
     persist_s: float
     substep_wn_h: float
     allocation_variant: str = ""
+    release_flap_rad: float = 0.05 * math.pi / 180.0
     source: str = "<memory>"
 
 
@@ -115,7 +120,7 @@ def load_stuck_config(name_or_path: str | Path = "allocation") -> StuckConfig:
     path = resolve_config(name_or_path, "control")
     sec = Section(load_yaml(path), path).section("stuck")
     allowed = {"detect", "residual_deg", "still_deg", "persist_s", "model_substep_wn_h",
-               "allocation_variant"}
+               "allocation_variant", "release_flap_deg"}
     for k in sec.data:
         if k not in allowed:
             raise ConfigError(path, f"stuck.{k}", f"unknown key; expected {sorted(allowed)}")
@@ -128,6 +133,7 @@ def load_stuck_config(name_or_path: str | Path = "allocation") -> StuckConfig:
                        persist_s=sec.float("persist_s", positive=True),
                        substep_wn_h=sec.float("model_substep_wn_h", positive=True),
                        allocation_variant=sec.str("allocation_variant", ""),
+                       release_flap_rad=sec.float("release_flap_deg", positive=True) * DEG,
                        source=str(path))
 
 

@@ -89,3 +89,67 @@ def test_scenario_stuck_json_keys(capsys, short_turn):
     assert st["surface"] == "elevon_left" and st["at_s"] == 5.0
     for k in ("max_path_error_m", "max_alt_error_m", "time_at_limit_s"):
         assert math.isfinite(st["leg_metrics"][k])
+
+
+def test_freeing_the_last_stuck_elevon_hands_the_flap_back_without_a_step():
+    """`ours` (the configured allocation keeps the flap at trim) flies the stuck-surface
+    allocation while an elevon is stuck, the flap taking pitch. Freeing the elevon
+    hands pitch back to it: the flap returns to trim no faster than its servo can
+    move (flap-secondary's rate limit per tick), and the aircraft holds within the
+    hold target (2 m). Stepping the flap back to trim in one tick (3.2 deg here)
+    lost the aircraft (600 m down within 12 s)."""
+    import numpy as np
+
+    from flightsw.control.allocation import load_allocation_config
+    from flightsw.executive import Executive, load_executive_config
+    from flightsw.hal.config import load_sitl_config
+    from flightsw.hal.inproc import InprocHal
+    from flightsw.scenario import schedule_for, start_state
+    from flightsw.vehicle import FlightApp, VehicleSpec
+    from sim.model import Simulator
+    from src_common.config import load_airframe
+    from src_common.state import NAV_ACT, NAV_ALT
+
+    deg = math.pi / 180.0
+    scn = load_scenario("hold")
+    af = load_airframe(scn.airframe)
+    sched = schedule_for(af, "lq-alloc", "ours", scn.schedule_alts, scn.schedule_machs,
+                         scn.dt, "realistic")
+    spec = VehicleSpec(airframe=scn.airframe, weights="ours",
+                       schedule_alts=tuple(scn.schedule_alts),
+                       schedule_machs=tuple(scn.schedule_machs), mission=scn.mission)
+    sim = Simulator(af, dt=scn.dt)
+    hal = InprocHal(sim, load_sitl_config().limits)
+    app = FlightApp(hal, spec, schedule=sched)
+    tr, xs = start_state(af, sched, app.mission)
+    sim.reset(x0=xs, u0=tr.u0, thrust0=tr.thrust)
+    hal.sync()
+    exe = Executive(hal, load_executive_config())
+    app.bind(exe)
+    assert app.engage().accepted
+    exe.start()
+    ctrl = app.chain.ctrl
+    flap, alt = [], []
+
+    def fly_s(s):
+        for _ in range(round(s / scn.dt)):
+            exe.tick()
+            flap.append(app.chain.output[3])
+            alt.append(sim.nav[NAV_ALT])
+
+    fly_s(1.0)
+    app.chain.declare_stuck("elevon_left", float(sim.nav[NAV_ACT][1]) - 6 * deg)
+    fly_s(3.0)
+    f_trim = ctrl.u_trim[3]
+    assert flap[-1] - f_trim > 2 * deg  # the flap is taking pitch
+    k0 = len(flap)
+    app.chain.clear_stuck("elevon_left")
+    fly_s(8.0)
+    exe.shutdown()
+    fs = load_allocation_config(variant="flap-secondary")
+    rate = fs.rate[fs.inputs.index("flap")]  # rad/s
+    step = np.abs(np.diff(flap[k0 - 1:]))
+    assert step.max() <= rate * scn.dt * (1 + 1e-9)
+    assert ctrl._binding_k == 0 and ctrl.allocator.config.inputs.count("flap") == 0
+    assert abs(flap[-1] - ctrl.u_trim[3]) < 1e-9
+    assert np.max(np.abs(np.asarray(alt[k0:]) - 5000.0)) < 2.0

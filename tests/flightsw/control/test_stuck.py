@@ -161,6 +161,9 @@ def test_config_errors_name_the_key(tmp_path):
     bad.write_text(text.replace("persist_s: 0.2", "persist_s: -1"))
     with pytest.raises(ConfigError, match=r"stuck\.persist_s"):
         load_stuck_config(bad)
+    bad.write_text(text.replace("release_flap_deg: 0.05", "release_flap_deg: 0"))
+    with pytest.raises(ConfigError, match=r"stuck\.release_flap_deg"):
+        load_stuck_config(bad)
     bad.write_text(text.replace("  detect: true", "  detect: true\n  typo: 1"))
     with pytest.raises(ConfigError, match=r"stuck\.typo"):
         load_stuck_config(bad)
