@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from flightsw.control.schedule import ARCHS, GainSchedule
+from flightsw.control.schedule import ARCHS, GainSchedule, start_flap
 from sim.model import TURBULENCE_STARTS
 from src_common.config import (
     ConfigError,
@@ -123,13 +123,9 @@ def start_state(af, sched: GainSchedule, mission):
     model is perturbed (the trim of the model flown).
     """
     from sim.trim import trim
-    from src_common.atmosphere import isa
 
     start = mission.start
-    kb = (np.zeros_like(sched.K[0, 0]), np.zeros(12), np.zeros(5), np.zeros(6),
-          np.zeros((6, 4)))
-    sched.lookup(start["altitude_m"], mission.airspeed / isa(start["altitude_m"])[3], *kb)
-    tr = trim(af, start["altitude_m"], tas=mission.airspeed, flap=float(kb[2][3]))
+    tr = trim(af, start["altitude_m"], tas=mission.airspeed, flap=start_flap(sched, mission))
     xs = tr.x0.copy()
     xs[0] = start.get("north_m", 0.0)
     xs[1] = start.get("east_m", 0.0)

@@ -11,6 +11,7 @@ documented in docs/launchers.md.
 from __future__ import annotations
 
 import gc
+import math
 import os
 import select
 import subprocess
@@ -19,6 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from flightsw.control.schedule import start_flap
 from flightsw.failsafe import NAV_LOST
 from flightsw.launch import (
     TURBULENCE_LEVELS,
@@ -301,10 +303,13 @@ class Plan(FlightPlan):
 
 
 def _spawn_server(a: Any, stuck: tuple[str, float] | None = None,
-                  mavlink_port: int | None = None) -> subprocess.Popen:
+                  mavlink_port: int | None = None, start_flap: float = 0.0) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "sim", "serve", "--port", "0",
            "--realtime" if a.realtime else "--lockstep", "--speed", repr(a.speed),
            "--turbulence", a.turbulence, "--seed", str(a.seed), "--idle-exit", "30"]
+    if start_flap:
+        # the simulator starts trimmed with the design's flap (repr: exact)
+        cmd += ["--start-flap-deg", repr(math.degrees(start_flap))]
     if mavlink_port is not None:
         cmd += ["--mavlink-nav", f"127.0.0.1:{mavlink_port}"]
     if stuck is not None:
@@ -410,7 +415,8 @@ def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
                 progress.say(f"ground link on udp {link.address_text}; sending to "
                              f"{link.endpoints_text}")
             with progress.step("starting the simulator", "simulator listening"):
-                proc = _spawn_server(a, plan.stuck, hal.mavlink_port)
+                proc = _spawn_server(a, plan.stuck, hal.mavlink_port,
+                                     start_flap(app.sched, app.mission))
                 port = _wait_listening(proc, SERVER_START_TIMEOUT_S)
             progress.say(f"simulator pid {proc.pid} on 127.0.0.1:{port}")
             hal.addr = (hal.addr[0], port)

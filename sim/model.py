@@ -649,6 +649,7 @@ class Simulator:
         self.thrust = 0.0
         self.clamp_mask = 0
         self._default_trim = None
+        self.start_flap = 0.0  # rad: the split flap held in the default trim
         self._idle = float(airframe.engine.idle_throttle)
         self.reset()
 
@@ -766,12 +767,29 @@ class Simulator:
         self._actuators.set_factors(f.actuator_rate, f.actuator_bandwidth)
         self._default_trim = None
 
+    def set_start_flap(self, flap_rad: float) -> None:
+        """Hold the split flap at ``flap_rad`` in the default trim (the start of a
+        :meth:`reset` without ``x0``): the aircraft starts trimmed as the flight
+        software's design trims it (``ours-gust`` deploys the flap for pitch trim).
+        Takes effect at the next :meth:`reset`.
+
+        Raises ValueError (one line) outside the flap's travel.
+        """
+        lo, hi = self.airframe.actuators.flap_min_rad, self.airframe.actuators.flap_max_rad
+        if not (math.isfinite(flap_rad) and lo <= flap_rad <= hi):
+            raise ValueError(f"start flap must be within the flap's travel {math.degrees(lo):g}.."
+                             f"{math.degrees(hi):g} deg, got {math.degrees(flap_rad)!r} deg")
+        if flap_rad != self.start_flap:
+            self.start_flap = float(flap_rad)
+            self._default_trim = None
+
     def default_trim(self):
-        """Level trim at 5000 m, 140 m/s (thesis (5.12)), computed once per simulator."""
+        """Level trim at 5000 m, 140 m/s (thesis (5.12)), the flap at :attr:`start_flap`;
+        computed once per simulator."""
         if self._default_trim is None:
             from sim.trim import trim
 
-            self._default_trim = trim(self.plant, alt=5000.0, tas=140.0)
+            self._default_trim = trim(self.plant, alt=5000.0, tas=140.0, flap=self.start_flap)
         return self._default_trim
 
     def _start_turbulence(self, seed: int) -> None:

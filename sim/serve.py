@@ -786,6 +786,11 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                         "autopilot's MAVLink stream (attitude, local and global position, "
                         "air data, wind) to HOST:PORT on the loopback, at the rates of "
                         "config/hal/sitl.yaml fake_autopilot (docs/mavlink_nav.md)")
+    p.add_argument("--start-flap-deg", type=_finite("flap angle in degrees", 0.0, True),
+                   default=0.0, metavar="DEG",
+                   help="the split flap held in the start trim (5000 m, 140 m/s): start "
+                        "trimmed as the flight software's design trims (flightsw sitl passes "
+                        "its schedule's flap trim); default 0")
     p.add_argument("--stuck", type=_stick_arg, action="append", default=None,
                    metavar="SURFACE[@T]",
                    help="fault injection: SURFACE (rudder, elevon_left, elevon_right, flap) "
@@ -843,6 +848,19 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         sim = _make_sim(args)
+        if args.start_flap_deg:
+            if not hasattr(sim, "set_start_flap"):
+                print(f"{prog}: --start-flap-deg needs the full model (not --fake)",
+                      file=sys.stderr)
+                sock.close()
+                return 2
+            try:
+                sim.set_start_flap(math.radians(args.start_flap_deg))
+            except ValueError as exc:
+                print(f"{prog}: --start-flap-deg: {exc}", file=sys.stderr)
+                sock.close()
+                return 2
+            sim.reset()
         _warm_up(sim)
         for name, at in args.stuck or ():
             if not hasattr(sim, "stick_surface"):

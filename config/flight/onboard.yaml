@@ -7,7 +7,7 @@ mission: default               # config/missions/default.yaml
 airframe: default              # the model the gains were designed on
 arch: lq-alloc
 actuators: realistic
-weights: ours
+weights: ours-gust              # config/control/lq.yaml (as sitl.yaml)
 schedule:                      # the grid of the schedule built for this config
   alt_m: [4000, 5000, 6000]    # (python -m flightsw schedule build --config onboard)
   mach: [0.40, 0.45, 0.50]

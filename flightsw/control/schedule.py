@@ -298,3 +298,19 @@ def _blend_span_jit():
 #: ``k0:k1`` (a compiled loop with numba, else numpy; the same operations in the same
 #: order either way); ``k0, k1 = 0, out.shape[0]`` blends the whole row
 _blend_span = _blend_span_jit()
+
+
+def start_flap(sched: GainSchedule, mission) -> float:
+    """The schedule's flap trim (rad) at the mission's start altitude and airspeed.
+
+    The flap the aircraft starts with (zero unless the weights schedule a flap
+    trim, as ``ours-gust`` does): the in-process scenarios' start trim and the
+    SITL simulator's (``sim serve --start-flap-deg``).
+    """
+    from src_common.atmosphere import isa
+
+    start = mission.start
+    kb = (np.zeros_like(sched.K[0, 0]), np.zeros(12), np.zeros(5), np.zeros(6),
+          np.zeros((6, 4)))
+    sched.lookup(start["altitude_m"], mission.airspeed / isa(start["altitude_m"])[3], *kb)
+    return float(kb[2][3])

@@ -11,6 +11,7 @@ import json
 import numpy as np
 import pytest
 
+from flightsw.control.schedule import start_flap
 from flightsw.executive import Executive, load_executive_config
 from flightsw.flightlog import read_log
 from flightsw.hal.inproc import InprocHal
@@ -24,10 +25,9 @@ pytestmark = pytest.mark.slow
 DURATION = 12.0
 FLOODED_S = 100.0  # the flooded flight: about 12 s of wall time in lockstep here
 SEED = 3
-#: the light-turbulence flights fly the turbulence design (`ours-gust`): `ours`, the
-#: calm-air SITL default, departs on this seed within 10 s (a known defect of that
-#: weight set in turbulence, README "Control")
-TURB_CONFIG = "sitl-gust"
+#: the SITL default (`ours-gust`); `ours` (sitl-ours) departs on this seed in light
+#: turbulence within 10 s, which is why it is not the default (README "Control")
+TURB_CONFIG = "sitl"
 
 
 def _cfg(name: str = TURB_CONFIG):
@@ -80,6 +80,10 @@ def _inproc_flight(tmp_path):
     sim = Simulator("default", dt=0.01, turbulence="light", seed=SEED)
     hal = InprocHal(sim)
     app = FlightApp(hal, _cfg(), log_dir=tmp_path / "inproc")
+    # started trimmed with the design's flap, as flightsw sitl starts its server
+    sim.set_start_flap(start_flap(app.sched, app.mission))
+    sim.reset()
+    hal.sync()
     exe = Executive(hal, load_executive_config())
     app.bind(exe)
     assert app.engage().accepted
@@ -117,7 +121,7 @@ def test_a_flood_of_hostile_mavlink_with_signing_on_changes_nothing_in_lockstep(
     """10 000 hostile datagrams a second from 100 addresses for a 100 s calm
     flight (over 10 s of wall time): no slip, no command through, the flood
     read and refused (counted), and the flight as calm flights are (the README's
-    main job, the same `sitl` config: altitude within 0.28 m)."""
+    main job, the same `sitl` config: altitude within 0.16 m)."""
     r, sb = _flooded_signed_flight(tmp_path)
     assert sb["failsafe_during_flight"] is False and sb["executive"]["slips"] == 0
     assert sb["final_mode"] == "mission" and r.size == round(FLOODED_S * 100)
@@ -126,4 +130,4 @@ def test_a_flood_of_hostile_mavlink_with_signing_on_changes_nothing_in_lockstep(
     assert lk["rx_datagrams"] > 10_000 and lk["rx_unsigned"] > 1000
     assert lk["rx_bad_signature"] > 100 and lk["rx_frames"] > 5000
     assert lk["cmd_commands"] == 0  # no command got through
-    assert sb["max_alt_error_m"] < 0.28 and sb["limit_violations"] == 0
+    assert sb["max_alt_error_m"] < 0.16 and sb["limit_violations"] == 0

@@ -2,9 +2,9 @@
 left elevon in the simulator process at the start of a turn; the flight software, not told,
 finds it from the surface feedback, the turn leg is completed and its max path error reported.
 
-The flight flies the weight set ``ours-gust`` (the flap as secondary pitch effector,
-as the scenarios): with ``ours`` (flap at zero, the default SITL config) the flap sits on
-its stop and an elevon stuck at its 9 deg trim leaves no nose-up authority
+The flight flies the weight set ``ours-gust`` (the SITL default, the flap as secondary
+pitch effector, as the scenarios): with ``ours`` (flap at zero, ``sitl-ours``) the flap
+sits on its stop and an elevon stuck at its 9 deg trim leaves no nose-up authority
 (docs/allocation_guidance.md, "Stuck surfaces").
 """
 

@@ -55,6 +55,31 @@ def test_default_reset_is_the_level_trim(plant: Plant, tr) -> None:
     assert sim.t == 0.0 and sim.nav.shape == (S.N_NAV,) and len(NAV_NAMES) == S.N_NAV
 
 
+def test_start_flap_trims_with_the_flap_deployed(plant: Plant, tr) -> None:
+    """`sim serve --start-flap-deg`: the default start is trimmed with the flap held
+    there (the elevons take up its pitch moment) and is a trim: it holds."""
+    sim = _sim(plant)
+    sim.set_start_flap(5.5 * D)
+    sim.reset()
+    assert sim.surfaces[3] == 5.5 * D
+    # the flap's pitch moment takes over part of the elevons' trim deflection
+    assert sim.surfaces[1] < tr.u0[1] and sim.surfaces[1] == sim.surfaces[2]
+    x0 = sim.x.copy()
+    hist = sim.run(sim.nav[S.NAV_ACT].copy(), 1.0)
+    assert np.abs(hist[-1, S.NAV_X][3:12] - x0[3:12]).max() < 1e-6
+    for bad in (-1 * D, 41 * D, math.nan):
+        with pytest.raises(ValueError, match="start flap must be within the flap's travel"):
+            sim.set_start_flap(bad)
+
+
+def test_sim_serve_refuses_a_bad_start_flap_in_one_line(capsys) -> None:
+    from sim.serve import main
+
+    assert main(["--start-flap-deg", "45", "--port", "0", "--airframe", "thesis"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--start-flap-deg" in err and "0..40 deg" in err and len(err.splitlines()) == 1
+
+
 def _pitch_response(plant: Plant, elevon_deg: float, T: float = 0.4) -> np.ndarray:
     """Thesis 4.3.3: from (5.12), elevons held, no control."""
     sim = _sim(plant)
