@@ -15,7 +15,7 @@ healthy and stuck, where the surface stuck, when it was detected, and whether
 the aircraft departed (the state diverged) or lost control (bank off its
 reference by more than the mission's bank limit). Calm air, ``lq-alloc``, realistic actuators.
 ``--weights`` flies another ``lq-alloc`` weight set than the scenario's
-(``ours-gust``), e.g. ``ours``, the SITL default. Printed as a Markdown table
+(``ours-gust``), e.g. ``ours`` (``sitl-ours``). Printed as a Markdown table
 (``--json``: the rows).
 """
 
