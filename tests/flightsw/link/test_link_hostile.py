@@ -37,17 +37,33 @@ u16 = st.integers(0, 65535)
 i32 = st.integers(-2**31, 2**31 - 1)
 
 
+#: the commands the vehicle handles (flightsw/link/commands.py): drawn half the time, so
+#: the nonsense fields reach the handlers and not only the unsupported-command answer
+HANDLED = [M.MAV_CMD_COMPONENT_ARM_DISARM, M.MAV_CMD_DO_CHANGE_ALTITUDE,
+           M.MAV_CMD_DO_CHANGE_SPEED, M.MAV_CMD_DO_FLIGHTTERMINATION, M.MAV_CMD_DO_REPOSITION,
+           M.MAV_CMD_DO_SET_MISSION_CURRENT, M.MAV_CMD_DO_SET_MODE,
+           M.MAV_CMD_GET_HOME_POSITION, M.MAV_CMD_GET_MESSAGE_INTERVAL,
+           M.MAV_CMD_MISSION_START, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+           M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_USER_1]
+command_id = st.one_of(st.sampled_from(HANDLED), u16)
+#: the vehicle (1), broadcast (0), or anyone
+target = st.one_of(st.just(1), st.just(0), u8)
+
+
 @st.composite
 def messages(draw):
     """A valid message of one of the kinds the vehicle handles, with arbitrary fields."""
-    kind = draw(st.sampled_from(["command_long", "command_int", "param_set", "mission_item_int",
-                                 "heartbeat", "set_mode", "mission_count"]))
+    kind = draw(st.sampled_from(["command_long", "command_long", "command_int", "command_int",
+                                 "param_set", "mission_item_int", "heartbeat", "set_mode",
+                                 "mission_count"]))
     f = [draw(any_float) for _ in range(7)]
     if kind == "command_long":
-        return M.MAVLink_command_long_message(draw(u8), draw(u8), draw(u16), draw(u8), *f)
+        return M.MAVLink_command_long_message(draw(target), draw(target), draw(command_id),
+                                              draw(u8), *f)
     if kind == "command_int":
-        return M.MAVLink_command_int_message(draw(u8), draw(u8), draw(u8), draw(u16), 0, 0,
-                                             *f[:4], draw(i32), draw(i32), f[6])
+        return M.MAVLink_command_int_message(draw(target), draw(target), draw(u8),
+                                             draw(command_id), 0, 0, *f[:4], draw(i32),
+                                             draw(i32), f[6])
     if kind == "param_set":
         name = draw(st.sampled_from([b"NAV_STALE_S", b"SR_ATTITUDE", b"LQ_MAX_ALT", b"NOPE",
                                      b"\xff\x00x"]))
