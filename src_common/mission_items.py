@@ -161,7 +161,8 @@ _F32_MAX = float(np.finfo(np.float32).max)
 
 def _f32(v: float) -> float:
     """The shortest decimal that rounds to the same float32 as ``v``."""
-    return float(str(np.float32(v)))
+    with np.errstate(over="ignore"):  # beyond float32's range: inf, checked by the callers
+        return float(str(np.float32(v)))
 
 
 def _f32_positive(seq: int | None, key: str, v: float) -> float:
@@ -321,7 +322,7 @@ def _position(it: MissionItem, home: Home) -> tuple[float, float]:
     return latlon_to_ned(home, it.x, it.y, _altitude(it, home))
 
 
-def _items_to_mission(items: list[MissionItem], home: Home, base: dict | None = None,
+def items_to_mission(items: list[MissionItem], home: Home, base: dict | None = None,
                      tolerance_m: float = GEOMETRY_TOLERANCE_M) -> dict:
     """The mission dict of a list of mission items, every item validated.
 
@@ -386,10 +387,11 @@ def _items_to_mission(items: list[MissionItem], home: Home, base: dict | None = 
     legs: list[dict] = []
     psi: float | None = None  # track (rad); NaN heading: from the first straight leg
     hdg_deg: float | None = None
-    if math.isinf(hdg_raw):
-        raise MissionItemError(0, "param4", f"start heading must be finite or NaN, got {hdg_raw}")
     if not math.isnan(hdg_raw):
-        hdg_deg = _f32(hdg_raw)
+        hdg_deg = _f32(hdg_raw)  # beyond float32's range: infinite on the wire
+        if not math.isfinite(hdg_deg):
+            raise MissionItemError(0, "param4", f"start heading must be finite or NaN in "
+                                   f"float32, got {hdg_raw}")
         psi = hdg_deg * _DEG
     for it in items[1:]:
         k = len(legs)
@@ -528,14 +530,3 @@ def _items_to_mission(items: list[MissionItem], home: Home, base: dict | None = 
     out["start"] = start
     out["legs"] = legs
     return out
-
-
-def items_to_mission(*args, **kwargs):  # noqa: ANN002, ANN003 - the signature of the above
-    """:func:`_items_to_mission`; numbers that underflow or overflow on the way (a
-    speed that rounds to 0 in float32, ...) refuse the mission instead of raising."""
-    try:
-        return _items_to_mission(*args, **kwargs)
-    except (ZeroDivisionError, OverflowError, ValueError) as exc:
-        if isinstance(exc, MissionItemError):
-            raise
-        raise MissionItemError(None, "params", f"a value out of range: {exc}") from None

@@ -7,6 +7,7 @@ import dataclasses
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from pymavlink.dialects.v20 import common as mavlink
@@ -202,6 +203,9 @@ def _broken(at: int, **change) -> list[MissionItem]:
     (8, {"param2": 1e-46}, "param2", "float32"),
     (6, {"param3": 1e-46}, "param3", "float32"),
     (6, {"param1": 1e-46}, "param1", "float32"),
+    # float32's largest value plus half an ulp is infinite on the wire (hypothesis)
+    (0, {"param4": float(np.finfo(np.float32).max) * (1 + 2.0**-24)}, "param4", "float32"),
+    (0, {"param4": math.inf}, "param4", "finite"),
 ])
 def test_invalid_items_name_the_seq_and_the_field(seq, change, field, words):
     with pytest.raises(MissionItemError) as exc:
