@@ -24,20 +24,20 @@ params:
      key: "vehicle.yaml:ground_commands.climb_rate_m_s",
      description: "DO_CHANGE_ALTITUDE climb/descent rate of the hold"}
   # --- LQ weights: Bryson maxima of the weight set the vehicle flies (the
-  # default shown is `ours`, the SITL's). A change re-designs the gain off the
+  # default shown is `ours-gust`, the SITL's). A change re-designs the gain off the
   # control path (flightsw/control/resolve.py) at the current flight condition,
   # and again as it moves; the new gain flies from the design's completion.
   - {name: LQ_MAX_ALT, type: REAL32, min: 0.02, max: 10.0, units: m, apply: vehicle,
-     key: "control/lq.yaml:sets.ours.max_position_m[2]",
+     key: "control/lq.yaml:sets.ours-gust.max_position_m[2]",
      description: "Bryson maximum of the altitude error (smaller: tighter altitude)"}
   - {name: LQ_MAX_XTRACK, type: REAL32, min: 0.05, max: 50.0, units: m, apply: vehicle,
-     key: "control/lq.yaml:sets.ours.max_position_m[1]",
+     key: "control/lq.yaml:sets.ours-gust.max_position_m[1]",
      description: "Bryson maximum of the cross-track error"}
   - {name: LQ_MAX_ALT_INT, type: REAL32, min: 0.01, max: 100.0, units: m s, apply: vehicle,
-     key: "control/lq.yaml:sets.ours.integrators.alt",
+     key: "control/lq.yaml:sets.ours-gust.integrators.alt",
      description: "Bryson maximum of the altitude integrator"}
   - {name: LQ_MAX_ELEVON, type: REAL32, min: 0.5, max: 20.0, units: deg, apply: vehicle,
-     key: "control/lq.yaml:sets.ours.max_inputs.elevon_deg",
+     key: "control/lq.yaml:sets.ours-gust.max_inputs.elevon_deg",
      description: "Bryson maximum of each elevon's LQ input (larger: softer pitch)"}
   # --- telemetry stream rates (config/link.yaml link.streams; 0 = on request only)
   - {name: SR_SYS_STATUS, type: REAL32, min: 0.0, max: 50.0, units: Hz, apply: link,

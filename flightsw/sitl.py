@@ -302,14 +302,23 @@ class Plan(FlightPlan):
         return load_sitl_config()
 
 
+def server_start_flap_deg(app: Any) -> float:
+    """The flap (deg) the SITL simulator starts trimmed with: the schedule's flap trim
+    at the mission's start (``sim serve --start-flap-deg``, which takes its radians;
+    an in-process flight that is to match SITL bit for bit starts at
+    ``math.radians`` of this)."""
+    return math.degrees(start_flap(app.sched, app.mission))
+
+
 def _spawn_server(a: Any, stuck: tuple[str, float] | None = None,
-                  mavlink_port: int | None = None, start_flap: float = 0.0) -> subprocess.Popen:
+                  mavlink_port: int | None = None, start_flap_deg: float = 0.0
+                  ) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "sim", "serve", "--port", "0",
            "--realtime" if a.realtime else "--lockstep", "--speed", repr(a.speed),
            "--turbulence", a.turbulence, "--seed", str(a.seed), "--idle-exit", "30"]
-    if start_flap:
-        # the simulator starts trimmed with the design's flap (repr: exact)
-        cmd += ["--start-flap-deg", repr(math.degrees(start_flap))]
+    if start_flap_deg:
+        # the simulator starts trimmed with the design's flap (repr: the same float)
+        cmd += ["--start-flap-deg", repr(start_flap_deg)]
     if mavlink_port is not None:
         cmd += ["--mavlink-nav", f"127.0.0.1:{mavlink_port}"]
     if stuck is not None:
@@ -416,7 +425,7 @@ def _fly(a: Any, plan: Plan, progress: Progress, wall0: float) -> int:
                              f"{link.endpoints_text}")
             with progress.step("starting the simulator", "simulator listening"):
                 proc = _spawn_server(a, plan.stuck, hal.mavlink_port,
-                                     start_flap(app.sched, app.mission))
+                                     server_start_flap_deg(app))
                 port = _wait_listening(proc, SERVER_START_TIMEOUT_S)
             progress.say(f"simulator pid {proc.pid} on 127.0.0.1:{port}")
             hal.addr = (hal.addr[0], port)

@@ -62,7 +62,7 @@ def _lq_set(key: str, scale: float = 1.0) -> Callable[[Any, float], str]:
 
 
 _DEG = 3.141592653589793 / 180.0
-_LQ = "control/lq.yaml:sets.ours."
+_LQ = "control/lq.yaml:sets.ours-gust."  # the SITL default; the flown set is served
 
 #: config key -> (read, apply). apply returns "" or why it refused.
 HANDLERS: dict[str, tuple[Callable[[Any], float], Callable[[Any, float], str]]] = {

@@ -130,6 +130,9 @@ class MissionItemError(ValueError):
         where = f"mission item {seq}" if seq is not None else "mission"
         super().__init__(f"{where}: {field}: {problem}")
 
+    def __reduce__(self):  # picklable with its arguments (worker processes)
+        return (type(self), (self.seq, self.field, self.problem))
+
 
 # ---------------------------------------------------------------- geometry
 

@@ -148,7 +148,7 @@ class LqAllocController(ControllerBase):
                  actuator_model: tuple[float, float] | None = None,
                  stuck_allocator: ConstrainedAllocator | None = None,
                  actuator_feedback: str = "model", gust_filter_s: float = 0.0,
-                 release_flap_rad: float = 0.0):
+                 release_flap_rad: float | None = None):
         super().__init__(schedule)
         if not (math.isfinite(gust_filter_s) and gust_filter_s >= 0.0):
             raise ValueError(f"gust_filter_s must be finite and >= 0, got {gust_filter_s!r}")
@@ -214,6 +214,12 @@ class LqAllocController(ControllerBase):
         self._n_stuck = 0
         # freeing the last stuck surface: the stuck-surface allocation flies on until
         # its flap command is within release_flap_rad of trim (no flap step)
+        if release_flap_rad is None:
+            from flightsw.control.stuck import load_stuck_config
+
+            release_flap_rad = load_stuck_config().release_flap_rad
+        if not (math.isfinite(release_flap_rad) and release_flap_rad > 0.0):
+            raise ValueError(f"release_flap_rad must be finite and > 0, got {release_flap_rad!r}")
         self.release_flap_rad = float(release_flap_rad)
         self._releasing = False
         # measured actuator feedback (measure()): positions of the servo surfaces

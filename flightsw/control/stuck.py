@@ -104,8 +104,8 @@ class StuckConfig:
     still_rad: float
     persist_s: float
     substep_wn_h: float
+    release_flap_rad: float
     allocation_variant: str = ""
-    release_flap_rad: float = 0.05 * math.pi / 180.0
     source: str = "<memory>"
 
 

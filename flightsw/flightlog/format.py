@@ -47,8 +47,12 @@ class FlightLogError(ValueError):
     def __init__(self, path: Any, problem: str, offset: int | None = None):
         self.path = str(path)
         self.offset = offset
+        self.problem = problem
         where = f" at offset {offset}" if offset is not None else ""
         super().__init__(f"{self.path}{where}: {problem}")
+
+    def __reduce__(self):  # picklable with its arguments (worker processes)
+        return (type(self), (self.path, self.problem, self.offset))
 
 
 def dtype_to_json(dtype: np.dtype) -> list[list[Any]]:

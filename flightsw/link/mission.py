@@ -305,6 +305,11 @@ class MissionService:
         except MissionItemError as e:
             self._refuse(sender, src, _FIELD_RESULT.get(e.field, M.MAV_MISSION_INVALID), str(e))
             return
+        except (ArithmeticError, ValueError) as e:
+            # no known input reaches here (the converter checks what it reads); if one
+            # does, the station still gets its answer and the old mission stays
+            self._refuse(sender, src, M.MAV_MISSION_ERROR, f"mission refused: {e}")
+            return
         why = self.port.validate_mission(data)
         if why:
             self._refuse(sender, src, M.MAV_MISSION_DENIED, f"mission refused: {why}")

@@ -53,6 +53,9 @@ class DatcomParseError(ValueError):
         self.problem = problem
         super().__init__(f"{self.path}:{self.line}: {problem}")
 
+    def __reduce__(self):  # picklable with its arguments (worker processes)
+        return (type(self), (self.path, self.line, self.problem))
+
 
 class Mark(IntEnum):
     """What DATCOM printed in a table cell."""

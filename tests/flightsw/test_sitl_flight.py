@@ -7,15 +7,15 @@
 """
 
 import json
+import math
 
 import numpy as np
 import pytest
 
-from flightsw.control.schedule import start_flap
 from flightsw.executive import Executive, load_executive_config
 from flightsw.flightlog import read_log
 from flightsw.hal.inproc import InprocHal
-from flightsw.sitl import main
+from flightsw.sitl import main, server_start_flap_deg
 from flightsw.vehicle import FlightApp
 from src_common.config import Section, load_yaml, resolve_config
 from src_common.state import ELEVON_L, NAV_ACT, NAV_X, XN
@@ -80,8 +80,9 @@ def _inproc_flight(tmp_path):
     sim = Simulator("default", dt=0.01, turbulence="light", seed=SEED)
     hal = InprocHal(sim)
     app = FlightApp(hal, _cfg(), log_dir=tmp_path / "inproc")
-    # started trimmed with the design's flap, as flightsw sitl starts its server
-    sim.set_start_flap(start_flap(app.sched, app.mission))
+    # started trimmed with the design's flap, as flightsw sitl starts its server (the
+    # same degrees to radians)
+    sim.set_start_flap(math.radians(server_start_flap_deg(app)))
     sim.reset()
     hal.sync()
     exe = Executive(hal, load_executive_config())

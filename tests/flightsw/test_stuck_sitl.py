@@ -32,11 +32,10 @@ def test_sitl_elevon_stuck_in_the_turn_leg_completed(tmp_path):
                         "heading_change_deg": 60.0},
                        {"type": "hold", "duration_s": 3.0}]
     (tmp_path / "m.yaml").write_text(yaml.safe_dump(mission))
-    cfg = yaml.safe_load(resolve_config("sitl", "flight").read_text())
-    cfg["weights"] = "ours-gust"
-    (tmp_path / "f.yaml").write_text(yaml.safe_dump(cfg))
+    assert yaml.safe_load(resolve_config("sitl", "flight").read_text())["weights"] == \
+        "ours-gust"
     out = tmp_path / "sitl"
-    rc = main(["--config", str(tmp_path / "f.yaml"), "--mission", str(tmp_path / "m.yaml"),
+    rc = main(["--mission", str(tmp_path / "m.yaml"),
                "--stuck", "elevon_left@8", "--out", str(out), "--no-plots", "--no-link",
                "--progress", "0"])
     assert rc == 0

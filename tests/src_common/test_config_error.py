@@ -1,5 +1,5 @@
-"""ConfigError crosses process boundaries intact (scenario matrices and campaigns run
-their flights in worker processes)."""
+"""ConfigError (and the other multi-argument errors) cross process boundaries intact
+(scenario matrices and campaigns run their flights in worker processes)."""
 
 import pickle
 from concurrent.futures import ProcessPoolExecutor
@@ -18,6 +18,18 @@ def test_config_error_pickles_with_its_file_and_key():
     assert isinstance(e, ConfigError)
     assert (e.path, e.key, e.problem) == ("a.yaml", "stuck.persist_s", "must be > 0")
     assert str(e) == "a.yaml: key 'stuck.persist_s': must be > 0"
+
+
+def test_the_other_multi_argument_errors_pickle_too():
+    from flightsw.flightlog.format import FlightLogError
+    from sim.aero.datcom import DatcomParseError
+    from src_common.mission_items import MissionItemError
+
+    for e in (MissionItemError(3, "param2", "expected > 0"),
+              DatcomParseError("a.out", 12, "bad token"),
+              FlightLogError("f.srclog", "truncated", 40)):
+        back = pickle.loads(pickle.dumps(e))
+        assert type(back) is type(e) and str(back) == str(e)
 
 
 def test_config_error_raised_in_a_worker_reaches_the_parent():

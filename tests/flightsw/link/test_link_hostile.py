@@ -273,6 +273,10 @@ def _kinds(out):
     return [m.get_type() for m in out]
 
 
+def test_the_handled_commands_drawn_are_the_vehicles(rig):
+    assert sorted(HANDLED) == sorted(rig.svc.commands._table)
+
+
 @SETTINGS
 @given(msg=messages())
 def test_every_message_with_nonsense_fields_is_handled_without_a_service_error(rig, msg):
