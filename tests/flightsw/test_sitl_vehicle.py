@@ -112,7 +112,7 @@ def test_sigkill_during_a_realtime_flight_loses_at_most_one_second(tmp_path):
 def test_the_readme_main_job_figures(tmp_path):
     """``python -m flightsw sitl``: the default mission, lockstep, calm air.
 
-    The README quotes max altitude error 0.16 m, max path error 0.64 m, 0
+    The README quotes max altitude error 0.157 m, max path error 0.633 m, 0
     slips and 0 limit violations; the mission's end enters hold.
     """
     from flightsw.sitl import main
