@@ -101,38 +101,19 @@ def test_freeing_the_last_stuck_elevon_hands_the_flap_back_without_a_step():
     import numpy as np
 
     from flightsw.control.allocation import load_allocation_config
-    from flightsw.executive import Executive, load_executive_config
-    from flightsw.hal.config import load_sitl_config
-    from flightsw.hal.inproc import InprocHal
-    from flightsw.scenario import schedule_for, start_state
-    from flightsw.vehicle import FlightApp, VehicleSpec
-    from sim.model import Simulator
-    from src_common.config import load_airframe
     from src_common.state import NAV_ACT, NAV_ALT
+    from tests.inproc_vehicle import inproc_vehicle
 
     deg = math.pi / 180.0
-    scn = load_scenario("hold")
-    af = load_airframe(scn.airframe)
-    sched = schedule_for(af, "lq-alloc", "ours", scn.schedule_alts, scn.schedule_machs,
-                         scn.dt, "realistic")
-    spec = VehicleSpec(airframe=scn.airframe, weights="ours",
-                       schedule_alts=tuple(scn.schedule_alts),
-                       schedule_machs=tuple(scn.schedule_machs), mission=scn.mission)
-    sim = Simulator(af, dt=scn.dt)
-    hal = InprocHal(sim, load_sitl_config().limits)
-    app = FlightApp(hal, spec, schedule=sched)
-    tr, xs = start_state(af, sched, app.mission)
-    sim.reset(x0=xs, u0=tr.u0, thrust0=tr.thrust)
-    hal.sync()
-    exe = Executive(hal, load_executive_config())
-    app.bind(exe)
+    dt = load_scenario("hold").dt
+    app, exe, hal, sim = inproc_vehicle("ours")
     assert app.engage().accepted
     exe.start()
     ctrl = app.chain.ctrl
     flap, alt = [], []
 
     def fly_s(s):
-        for _ in range(round(s / scn.dt)):
+        for _ in range(round(s / dt)):
             exe.tick()
             flap.append(app.chain.output[3])
             alt.append(sim.nav[NAV_ALT])
@@ -149,7 +130,7 @@ def test_freeing_the_last_stuck_elevon_hands_the_flap_back_without_a_step():
     fs = load_allocation_config(variant="flap-secondary")
     rate = fs.rate[fs.inputs.index("flap")]  # rad/s
     step = np.abs(np.diff(flap[k0 - 1:]))
-    assert step.max() <= rate * scn.dt * (1 + 1e-9)
+    assert step.max() <= rate * dt * (1 + 1e-9)
     assert ctrl._binding_k == 0 and ctrl.allocator.config.inputs.count("flap") == 0
     assert abs(flap[-1] - ctrl.u_trim[3]) < 1e-9
     assert np.max(np.abs(np.asarray(alt[k0:]) - 5000.0)) < 2.0

@@ -10,16 +10,11 @@ import numpy as np
 import pytest
 
 from flightsw.commander import Mode
-from flightsw.executive import Executive, load_executive_config
 from flightsw.flightlog import read_log
 from flightsw.guidance import Mission
-from flightsw.hal.config import load_sitl_config
-from flightsw.hal.inproc import InprocHal
-from flightsw.scenario import load_scenario, schedule_for, start_state
-from flightsw.vehicle import FlightApp, VehicleSpec
-from sim.model import Simulator
-from src_common.config import load_airframe, load_yaml, resolve_config
+from src_common.config import load_yaml, resolve_config
 from src_common.state import NAV_ACT, NAV_ALT, NAV_MACH, NAV_VT
+from tests.inproc_vehicle import inproc_vehicle
 
 pytestmark = pytest.mark.slow
 
@@ -36,24 +31,10 @@ def _short_mission(seconds: float) -> Mission:
 
 
 def _vehicle(tmp_path=None, mission_s: float = 5.0):
-    scn = load_scenario("hold")
-    af = load_airframe(scn.airframe)
-    sched = schedule_for(af, "lq-alloc", scn.weights["lq-alloc"], scn.schedule_alts,
-                         scn.schedule_machs, scn.dt, "realistic")
-    spec = VehicleSpec(airframe=scn.airframe, weights=scn.weights["lq-alloc"],
-                       schedule_alts=tuple(scn.schedule_alts),
-                       schedule_machs=tuple(scn.schedule_machs), mission=scn.mission)
-    sim = Simulator(af, dt=scn.dt)
-    hal = InprocHal(sim, load_sitl_config().limits)
-    app = FlightApp(hal, spec, schedule=sched,
-                    log_dir=None if tmp_path is None else tmp_path / "log")
+    app, exe, hal, sim = inproc_vehicle(log_dir=None if tmp_path is None else tmp_path / "log")
+    # the hold mission cut short (the same start: the start trim is the same)
     app.mission = _short_mission(mission_s)
     app.chain.guidance.set_mission(app.mission)
-    tr, xs = start_state(af, sched, app.mission)
-    sim.reset(x0=xs, u0=tr.u0, thrust0=tr.thrust)
-    hal.sync()
-    exe = Executive(hal, load_executive_config())
-    app.bind(exe)
     return app, exe, hal, sim
 
 

@@ -39,30 +39,10 @@ DEG = np.pi / 180
 @pytest.fixture(scope="module")
 def flight_log(tmp_path_factory):
     """A 4 s in-process flight of the hold scenario in moderate turbulence, logged."""
-    from flightsw.executive import Executive, load_executive_config
-    from flightsw.hal.config import load_sitl_config
-    from flightsw.hal.inproc import InprocHal
-    from flightsw.scenario import load_scenario, schedule_for, start_state
-    from flightsw.vehicle import FlightApp, VehicleSpec
-    from sim.model import Simulator
-    from src_common.config import load_airframe
+    from tests.inproc_vehicle import inproc_vehicle
 
     out = tmp_path_factory.mktemp("flight")
-    scn = load_scenario("hold")
-    af = load_airframe(scn.airframe)
-    sched = schedule_for(af, "lq-alloc", scn.weights["lq-alloc"], scn.schedule_alts,
-                         scn.schedule_machs, scn.dt, "realistic")
-    spec = VehicleSpec(airframe=scn.airframe, weights=scn.weights["lq-alloc"],
-                       schedule_alts=tuple(scn.schedule_alts),
-                       schedule_machs=tuple(scn.schedule_machs), mission=scn.mission)
-    sim = Simulator(af, dt=scn.dt, turbulence="moderate", seed=3)
-    hal = InprocHal(sim, load_sitl_config().limits)
-    app = FlightApp(hal, spec, schedule=sched, log_dir=out / "log")
-    tr, xs = start_state(af, sched, app.mission)
-    sim.reset(x0=xs, u0=tr.u0, thrust0=tr.thrust)
-    hal.sync()
-    exe = Executive(hal, load_executive_config())
-    app.bind(exe)
+    app, exe, hal, sim = inproc_vehicle(turbulence="moderate", seed=3, log_dir=out / "log")
     assert app.engage().accepted
     exe.run(duration_s=FLIGHT_S)
     app.close()
