@@ -166,22 +166,6 @@ class GainSchedule:
             _blend_span(c[1], i, j, fa, fm, flat, 0, out.size, c[2])
             out[...] = flat.reshape(out.shape)
 
-    def _blend(self, arr: np.ndarray, i: int, j: int, fa: float, fm: float,
-               out: np.ndarray) -> None:
-        tmp = self._scratch.get(out.shape)
-        if tmp is None:
-            tmp = self._scratch[out.shape] = np.empty(out.shape)
-        # a grid of one value in a direction: its neighbour is itself (weight 0)
-        i1 = i + 1 if i + 1 < arr.shape[0] else i
-        j1 = j + 1 if j + 1 < arr.shape[1] else j
-        np.multiply(arr[i, j], (1 - fa) * (1 - fm), out=out)
-        np.multiply(arr[i, j1], (1 - fa) * fm, out=tmp)
-        out += tmp
-        np.multiply(arr[i1, j], fa * (1 - fm), out=tmp)
-        out += tmp
-        np.multiply(arr[i1, j1], fa * fm, out=tmp)
-        out += tmp
-
     # ------------------------------------------------------------------ storage
     def arrays(self) -> dict[str, np.ndarray]:
         """Every field as an array, as :meth:`save` writes them (numbers and strings only)."""
