@@ -212,6 +212,10 @@ def flown(ray_cluster, tmp_path_factory):
     d = tmp_path_factory.mktemp("campaign")
     path = _write(d, GOOD)
     camp = load_campaign(str(path))
+    # one run here first: on a fresh checkout it compiles the numba kernels into their
+    # on-disk cache, so that the two Ray workers load them instead of each compiling
+    # them (a minute of CPU each, beside the other pytest worker)
+    fly_run(camp, 0)
     out = d / "out"
     res = run_campaign(camp, out, resume=False, say=lambda s: None)
     return camp, path, out, res

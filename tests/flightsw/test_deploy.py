@@ -24,6 +24,7 @@ does not require them, and the flight must not need them.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import sysconfig
@@ -129,8 +130,10 @@ def _install_and_fly(tmp_path: Path, server: subprocess.Popen) -> None:
     py = venv / "bin" / "python"
     work = tmp_path / "aircraft"  # outside the checkout: nothing of it on sys.path
     work.mkdir()
+    # nor through a developer's PYTHONPATH (a work tree of the checkout on it)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     probe = subprocess.run([str(py), "-c", PROBE], cwd=work, capture_output=True, text=True,
-                           check=True)
+                           check=True, env=env)
     seen = json.loads(probe.stdout)
     assert seen == {"flightsw": seen["flightsw"], "sim": False, "gcs_tools": False}
     assert Path(seen["flightsw"]).is_relative_to(venv)
@@ -139,7 +142,8 @@ def _install_and_fly(tmp_path: Path, server: subprocess.Popen) -> None:
     # simulator's inputs named as not present), the envelope check's lift table is the
     # extract cut from the tables the schedule was designed on
     pre = subprocess.run([str(venv / "bin" / "src-flightsw"), "preflight", "--config", "sitl",
-                          "--no-link"], cwd=work, capture_output=True, text=True, timeout=120)
+                          "--no-link"], cwd=work, capture_output=True, text=True, timeout=120,
+                         env=env)
     items = {ln.split()[1]: ln for ln in pre.stdout.splitlines() if ln[:4] in ("PASS", "FAIL")}
     assert pre.returncode == 0 and list(items) == ["config", "schedule", "schedule_stable",
                                                    "lift_table"], pre.stdout + pre.stderr
@@ -153,7 +157,7 @@ def _install_and_fly(tmp_path: Path, server: subprocess.Popen) -> None:
     t0 = time.monotonic()
     r = subprocess.run([str(py), "-c", RUN, json.dumps(
         ["run", "--config", "sitl", "--port", port, "--duration", "3", "--out", str(out)])],
-        cwd=work, capture_output=True, text=True, timeout=300, check=False)
+        cwd=work, capture_output=True, text=True, timeout=300, check=False, env=env)
     wall = time.monotonic() - t0
     loaded = [ln for ln in r.stderr.splitlines() if ln.startswith("LOADED ")]
     assert loaded and json.loads(loaded[-1][7:]) == [], r.stderr[-3000:]
