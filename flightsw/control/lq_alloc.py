@@ -89,6 +89,7 @@ from flightsw.control.allocation import (
     load_allocation_config,
 )
 from flightsw.control.base import ACT, G0, ControllerBase
+from flightsw.control.compensator import CompensatorSpec, SymmetricCompensator
 from flightsw.control.flap_curve import curve_at
 from flightsw.control.schedule import AXES, B_ACT_INPUTS, GainSchedule
 from src_common.config import ConfigError
@@ -141,6 +142,9 @@ class LqAllocController(ControllerBase):
         ``"model"`` or ``"measured"`` (see the module docstring).
     gust_filter_s
         Time constant (s) of the low-pass on the gust states; 0: none.
+    pitch_compensator
+        A series lead-lag on the symmetric elevon command
+        (:mod:`flightsw.control.compensator`); None: none.
     """
 
     def __init__(self, schedule: GainSchedule, allocator: ConstrainedAllocator,
@@ -148,7 +152,8 @@ class LqAllocController(ControllerBase):
                  actuator_model: tuple[float, float] | None = None,
                  stuck_allocator: ConstrainedAllocator | None = None,
                  actuator_feedback: str = "model", gust_filter_s: float = 0.0,
-                 release_flap_rad: float | None = None):
+                 release_flap_rad: float | None = None,
+                 pitch_compensator: CompensatorSpec | None = None):
         super().__init__(schedule)
         if not (math.isfinite(gust_filter_s) and gust_filter_s >= 0.0):
             raise ValueError(f"gust_filter_s must be finite and >= 0, got {gust_filter_s!r}")
@@ -239,6 +244,12 @@ class LqAllocController(ControllerBase):
                         else 0.0)
         self._gust_f = np.zeros(3)
         self._gust_f_init = False
+        # the symmetric elevon command through the series compensator; what it added
+        # this tick (the command state of a command-rate design is the LQ's own)
+        self.compensator = (None if pitch_compensator is None
+                            else SymmetricCompensator(pitch_compensator, self._meas_dt))
+        self._comp_add = 0.0
+        self._comp_settle = True
 
     @staticmethod
     def _binding(allocator: ConstrainedAllocator, schedule: GainSchedule) -> dict:
@@ -403,7 +414,8 @@ class LqAllocController(ControllerBase):
         return cls(schedule, alloc, airframe.mass_kg, eng.time_constant_s, tmax, servo,
                    stuck_allocator=stuck_alloc, release_flap_rad=stuck_cfg.release_flap_rad,
                    actuator_feedback="model" if w is None else w.actuator_feedback,
-                   gust_filter_s=0.0 if w is None else w.gust_filter_s)
+                   gust_filter_s=0.0 if w is None else w.gust_filter_s,
+                   pitch_compensator=None if w is None else w.pitch_compensator)
 
     def measure(self, act5: np.ndarray, thrust: float) -> None:
         """This tick's measured actuator positions (5, contract order) and thrust (N).
@@ -433,6 +445,8 @@ class LqAllocController(ControllerBase):
         self._meas_prev[:] = self._v_cmd
         self._meas_fresh = False
         self._gust_f_init = False
+        self._comp_add = 0.0
+        self._comp_settle = True
 
     # ------------------------------------------------------------ compute
     def _gust_states(self, x: np.ndarray, alpha: float, beta: float, vt: float | None,
@@ -515,6 +529,9 @@ class LqAllocController(ControllerBase):
             if j == self._i_thr:
                 t = t + self._thr_ff
             c[j] = self._u_lq[j] - t
+        # the LQ's command before the compensator (as sent where nothing binds)
+        c[self._i_el] -= self._comp_add
+        c[self._i_er] -= self._comp_add
         self.e[k:k + c.shape[0]] = c
 
     # ----------------------------------------------------------- allocate
@@ -526,6 +543,20 @@ class LqAllocController(ControllerBase):
             self.du += dt * self.out
         else:
             self.du[:] = self.out
+        if self.compensator is not None:
+            du, i, j = self.du, self._i_el, self._i_er
+            if self._comp_settle:
+                # the first tick after reset: the compensator holds the symmetric
+                # command the aircraft was engaged with (about this trim), no step
+                ut = self.u_trim
+                self.compensator.reset(0.5 * (self._u_lq[i] - ut[self._act_lq[i]]
+                                              + self._u_lq[j] - ut[self._act_lq[j]]))
+                self._comp_settle = False
+            sym = 0.5 * (du[i] + du[j])
+            add = self.compensator.step(sym) - sym
+            du[i] += add
+            du[j] += add
+            self._comp_add = add
         self.du[self._i_thr] += self._thr_ff
         B = self._B_alloc
         for j in range(self._a_lq.shape[0]):

@@ -622,8 +622,9 @@ def controller_model(sched, node: tuple[int, int], airframe, dt: float,
 
     Inputs :data:`OUTPUTS` (deviations from the trim), outputs the five
     commands. States: the servo model (position, rate of rudder, eL, eR),
-    the engine-lag estimate, the integrators and, in a command-rate design,
-    the last command (the LQ's four inputs).
+    the engine-lag estimate, the integrators, in a command-rate design the
+    last command (the LQ's four inputs), and the weight set's pitch
+    compensator (:mod:`flightsw.control.compensator`) if it has one.
     """
     from flightsw.control.lq import zoh
 
@@ -644,6 +645,16 @@ def controller_model(sched, node: tuple[int, int], airframe, dt: float,
         names += [f"c_{n}" for n in lq]
     if actuator_feedback == "measured" and has_act:
         names += ["pos_prev_rud", "pos_prev_el", "pos_prev_er"]
+    comp = None
+    if sched.meta.get("weights") is not None:
+        from flightsw.control.weights import load_weights
+
+        comp = load_weights(sched.meta["weights"]).pitch_compensator
+    if comp is not None:
+        from flightsw.control.compensator import discretise
+
+        Af, bf, cf, df = discretise(comp, dt)
+        names += [f"comp_{i}" for i in range(Af.shape[0])]
     nc = len(names)
     ix = {n: i for i, n in enumerate(names)}
     # e = Ey y + Ex xc
@@ -686,12 +697,25 @@ def controller_model(sched, node: tuple[int, int], airframe, dt: float,
         Gx = dt * Gx
         for j, n in enumerate(lq):
             Gx[j, ix[f"c_{n}"]] += 1.0
+    # the command sent: the LQ's through the pitch compensator (its symmetric elevon
+    # part s = (du_eL + du_eR) / 2 filtered, du_e += F(s) - s); the command-rate
+    # states stay the LQ's own (G*), the servo model and the outputs see the sent one
+    Hy, Hx = Gy.copy(), Gx.copy()
+    if comp is not None:
+        jl, jr = lq.index("elevon_left"), lq.index("elevon_right")
+        sy = 0.5 * (Gy[jl] + Gy[jr])
+        sx = 0.5 * (Gx[jl] + Gx[jr])
+        i0 = ix["comp_0"]
+        for j in (jl, jr):
+            Hy[j] += (df - 1.0) * sy
+            Hx[j] += (df - 1.0) * sx
+            Hx[j, i0:i0 + Af.shape[0]] += cf
     # commands (5): the LQ's inputs; the flap at its trim
     Cc = np.zeros((5, nc))
     Dc = np.zeros((5, N_Y))
     for j, a in enumerate(act_of_lq):
-        Cc[a] = Gx[j]
-        Dc[a] = Gy[j]
+        Cc[a] = Hx[j]
+        Dc[a] = Hy[j]
     # state update xc+ = Fx xc + Fy y (+ through du)
     Fx = np.zeros((nc, nc))
     Fy = np.zeros((nc, N_Y))
@@ -703,15 +727,15 @@ def controller_model(sched, node: tuple[int, int], airframe, dt: float,
             ip = ix[f"act_{cn}"]
             Fx[ip:ip + 2, ip:ip + 2] = ph
             jl = lq.index(name)
-            Fx[ip:ip + 2] += np.outer(g[:, 0], Gx[jl])
-            Fy[ip:ip + 2] += np.outer(g[:, 0], Gy[jl])
+            Fx[ip:ip + 2] += np.outer(g[:, 0], Hx[jl])
+            Fy[ip:ip + 2] += np.outer(g[:, 0], Hy[jl])
     tau = airframe.engine.time_constant_s
     a = math.exp(-dt / tau) if tau > 0 else 0.0
     it = ix["thr_est"]
     jt = lq.index("throttle")
     Fx[it, it] = a
-    Fx[it] += (1.0 - a) * Gx[jt]
-    Fy[it] += (1.0 - a) * Gy[jt]
+    Fx[it] += (1.0 - a) * Hx[jt]
+    Fy[it] += (1.0 - a) * Hy[jt]
     # integrators of the errors of this tick: alt -e[Ze], xtrack e[Ye]
     for k in sched.integrators:
         iz = ix[f"z_{k}"]
@@ -728,6 +752,11 @@ def controller_model(sched, node: tuple[int, int], airframe, dt: float,
     if actuator_feedback == "measured" and has_act:
         for j, cn in enumerate(("rud", "el", "er")):
             Fy[ix[f"pos_prev_{cn}"], 12 + j] = 1.0
+    if comp is not None:
+        i0, nf = ix["comp_0"], Af.shape[0]
+        Fx[i0:i0 + nf] = np.outer(bf, sx)
+        Fx[i0:i0 + nf, i0:i0 + nf] += Af
+        Fy[i0:i0 + nf] = np.outer(bf, sy)
     ss = StateSpace(Fx, Fy, Cc, Dc, dt)
     ss.names = names  # type: ignore[attr-defined]
     return ss

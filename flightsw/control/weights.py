@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flightsw.control.compensator import CompensatorSpec
 from src_common.config import ConfigError, Section, load_yaml, resolve_config
 
 DEG = np.pi / 180.0
@@ -47,6 +48,9 @@ class DesignWeights:
     # time constant (s) of a first-order low-pass on the measured gust before its
     # feed-forward (outside the stabilising loop); 0: unfiltered
     gust_filter_s: float = 0.0
+    # a series lead-lag on the symmetric elevon command (flightsw.control.compensator,
+    # outside the LQ design: K is the same with or without it); None: none
+    pitch_compensator: CompensatorSpec | None = None
 
     def _slot(self, key: str) -> tuple[str, tuple[int, ...]]:
         """Where a named Bryson maximum lives: (array, indices); ValueError if nowhere.
@@ -107,7 +111,7 @@ def _actuator_option(sec: Section, model: str, key: str, what: str) -> bool:
     if not sec.has(key):
         return False
     if model != "actuator":
-        raise ConfigError(sec.path, f"{sec.prefix}.{key}",
+        raise ConfigError(sec.path, sec._key(key),
                           f"{what} needs the actuator design model")
     return True
 
@@ -176,8 +180,32 @@ def _set(sec: Section, name: str) -> DesignWeights:
         if not (math.isfinite(gust_filter) and gust_filter >= 0.0):
             raise ConfigError(sec.path, f"{sec.prefix}.gust_filter_s",
                               f"must be a finite time constant >= 0 s, got {gust_filter}")
+    comp = None
+    if _actuator_option(sec, model, "pitch_compensator", "a pitch compensator"):
+        comp = _compensator(sec.section("pitch_compensator"))
     return DesignWeights(name, model, state_max, inp, tuple(names), act_max, disturbance,
-                         rate_max, flap_trim, variant, feedback, gust_filter)
+                         rate_max, flap_trim, variant, feedback, gust_filter, comp)
+
+
+def _compensator(sec: Section) -> CompensatorSpec:
+    """``pitch_compensator: {gain, zeros_rad_s: [...], poles_rad_s: [...]}``."""
+    sec.only(("gain", "zeros_rad_s", "poles_rad_s"))
+    corners = {}
+    for key in ("zeros_rad_s", "poles_rad_s"):
+        v = sec.data.get(key)
+        if not isinstance(v, list) or not v or not all(
+                isinstance(c, (int, float)) and not isinstance(c, bool)
+                and math.isfinite(c) and c > 0 for c in v):
+            raise ConfigError(sec.path, sec._key(key),
+                              f"expected a list of corner frequencies, each finite and > 0 "
+                              f"rad/s, got {v!r}")
+        corners[key] = tuple(float(c) for c in v)
+    if len(corners["zeros_rad_s"]) != len(corners["poles_rad_s"]):
+        raise ConfigError(sec.path, sec._key("poles_rad_s"),
+                          f"expected as many poles as zeros ({len(corners['zeros_rad_s'])}), "
+                          f"got {len(corners['poles_rad_s'])}")
+    return CompensatorSpec(sec.float("gain", positive=True), corners["zeros_rad_s"],
+                           corners["poles_rad_s"])
 
 
 def load_weights(name: str, path: str | Path = "lq") -> DesignWeights:

@@ -84,13 +84,18 @@ def test_allocation_leaves_the_states_and_advance_moves_them(hold):
     chain = ControlChain(af, sched, mission)
     tr, xs = start_state(af, sched, mission)
     u0 = np.asarray(tr.u0, float)
+    # the bookkeeping of allocate and advance, without the pitch compensator: from this
+    # frozen nav the command-rate design rings for its first ticks, and the
+    # compensator's lead takes that past the elevons' rate limit on the second
+    chain.ctrl.compensator = None
     chain.reset(u0)
     chain.guide(0.0)
     chain.compute(_nav(xs, tr=tr))
     chain.allocate_commands(scn.dt)
     chain.advance(scn.dt)
     chain.guide(scn.dt)
-    chain.compute(_nav(xs, dz=-0.05, tr=tr))  # 5 cm high: a demand the allocator meets
+    # 5 cm high: a demand the allocator meets
+    chain.compute(_nav(xs, dz=-0.05, tr=tr))
     ctrl = chain.ctrl
     z0, thr0 = ctrl.z.copy(), ctrl.thr_est
     chain.allocate_commands(scn.dt)
