@@ -105,7 +105,7 @@ def test_the_controller_filters_the_symmetric_elevon_command_only():
     assert r["max_command"] > 1e-3 and r["relative_error"] < 1e-5
     C = M.controller_model(sched, (0, 0), af, DT, "measured")
     assert [n for n in C.names if n.startswith("comp_")] == ["comp_0", "comp_1"]
-    w = 10.0
+    w = 60.0  # where the lead acts
     z = np.exp(1j * w * DT)
     H = C.C @ np.linalg.solve(z * np.eye(C.A.shape[0]) - C.A, C.B) + C.D
     anti = (H[1] - H[2]) / 2.0
