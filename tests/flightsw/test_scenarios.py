@@ -74,16 +74,17 @@ def test_online_redesign_with_the_flap_in_turbulence_keeps_the_target():
 def test_hold_in_turbulence_uses_the_flap_only_as_a_secondary_effector():
     # the flap follows its scheduled pitch trim and leaves it only when the
     # elevons' box binds: in light turbulence (elevons well inside +-15 deg; the
-    # margins design's high-gain elevons touch their rate limit now and then) on
-    # under 1 % of the ticks, by a fraction of a degree, its largest excursion on a
-    # tick the allocator reports saturated
+    # margins design's high-gain elevons touch their rate limit now and then, and
+    # the pitch compensator's lead, 4.4x at high frequency, makes that three
+    # times as often: 7.3 % of the ticks with it, under 1 % without) by under a
+    # degree, its largest excursion on a tick the allocator reports saturated
     r = fly(load_scenario("hold"), arch="lq-alloc", actuators="realistic",
             turbulence="light", seed=0)
     m, log = r["metrics"], r["log"]
     assert m["flap_range_deg"][0] > 4.0  # the scheduled pitch trim of ours-gust, ~5 deg
     assert m["max_surface_deg"] < 15.0
     off = np.abs(log["flap_from_trim"])
-    assert np.mean(off > 1e-6) < 0.01 and m["max_flap_from_trim_deg"] < 0.5
+    assert np.mean(off > 1e-6) < 0.1 and m["max_flap_from_trim_deg"] < 1.0
     assert log["saturated"][int(np.argmax(off))]
     m = _fly("hold", turbulence="moderate", seed=2)
     assert m["max_flap_from_trim_deg"] > 1.0  # ... and in moderate turbulence it is used
