@@ -49,13 +49,6 @@ class CompensatorSpec:
                     raise ValueError(f"{what}: every corner must be finite and > 0 rad/s "
                                      f"(minimum phase, stable), got {v!r}")
 
-    def response(self, w: float) -> complex:
-        """``F(jw)`` of the continuous filter."""
-        s = 1j * w
-        num = np.prod([1.0 + s / z for z in self.zeros_rad_s])
-        den = np.prod([1.0 + s / p for p in self.poles_rad_s])
-        return complex(self.gain * num / den)
-
 
 def discretise(spec: CompensatorSpec, dt: float,
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
