@@ -4,6 +4,7 @@
 # uncertainties that move the divergence (Cm_alpha, Cm_q) and the elevons' power.
 # The delay grid times the two designs, every run on its own turbulence seed.
 #   python -m flightsw campaign nav-delay --workers 2 --out out/campaign-nav-delay
+# 200 runs took 40 min on one (niced) worker of a busy machine; results in the README.
 kind: campaign
 name: nav-delay
 description: ours-gust with and without the pitch compensator, 60 s of the hold in moderate turbulence, nav delay 0 to 40 ms, pitch dispersions
