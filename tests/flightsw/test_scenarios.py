@@ -75,8 +75,8 @@ def test_hold_in_turbulence_uses_the_flap_only_as_a_secondary_effector():
     # the flap follows its scheduled pitch trim and leaves it only when the
     # elevons' box binds: in light turbulence (elevons well inside +-15 deg; the
     # margins design's high-gain elevons touch their rate limit now and then, and
-    # the pitch compensator's lead, 4.4x at high frequency, makes that three
-    # times as often: 7.3 % of the ticks with it, under 1 % without) by under a
+    # the pitch compensator's lead, 4.4x at high frequency, makes that more
+    # frequent: the flap off its trim on 7.3 % of the ticks, under 1 % without) by under a
     # degree, its largest excursion on a tick the allocator reports saturated
     r = fly(load_scenario("hold"), arch="lq-alloc", actuators="realistic",
             turbulence="light", seed=0)
