@@ -57,7 +57,7 @@ sets:
   # an expensive elevon (0.72 deg) and a tight vertical velocity (the pitch
   # loop's low-frequency gain, its downward gain margin), a loose pitch rate,
   # small servo-state maxima. The design before issue 14 is `ours-v1`.
-  ours:
+  ours: &ours
     model: actuator
     max_position_m: [3, 0.5, 0.3]
     max_velocity_mps: [1, 1, 0.22]
@@ -90,55 +90,32 @@ sets:
   # feed-forward so the feed-forward does not drive the elevons' 120 deg/s rate
   # limit (outside the stabilising loop: no effect on the margins). The design
   # before issue 14 is `ours-gust-v1`.
+  # `ours-gust-v2` is that design; `ours-gust` flies it with the pitch compensator
+  # (flightsw/control/compensator.py, docs/margins.md): a lead-lag in series with
+  # the LQ on the symmetric elevon command, for the delay margin.
+  ours-gust-v2: &ours_gust_v2
+    model: actuator
+    max_position_m: [3, 0.5, 0.1]
+    max_velocity_mps: [1, 1, 0.3]
+    max_euler_deg: [0.65, 1.75, 2]
+    max_rates_deg_s: [2, 24, 2.2]
+    max_thrust_state: 0.2
+    integrators: {alt: 0.3, xtrack: 3.0}
+    max_inputs: {rudder_deg: 1.4, elevon_deg: 0.72, throttle: 0.3}
+    max_actuator_deg: 3.2
+    max_actuator_rate_deg_s: 340
+    disturbance: dryden
+    gust_filter_s: 0.05
+    max_command_rate: {rudder_deg_s: 20, elevon_deg_s: 300, throttle_per_s: 1.0}
+    actuator_feedback: measured
+    flap_trim_elevon_deg: 0.0
+    allocation_variant: flap-secondary
   ours-gust:
-    model: actuator
-    max_position_m: [3, 0.5, 0.1]
-    max_velocity_mps: [1, 1, 0.3]
-    max_euler_deg: [0.65, 1.75, 2]
-    max_rates_deg_s: [2, 24, 2.2]
-    max_thrust_state: 0.2
-    integrators: {alt: 0.3, xtrack: 3.0}
-    max_inputs: {rudder_deg: 1.4, elevon_deg: 0.72, throttle: 0.3}
-    max_actuator_deg: 3.2
-    max_actuator_rate_deg_s: 340
-    disturbance: dryden
-    gust_filter_s: 0.05
-    max_command_rate: {rudder_deg_s: 20, elevon_deg_s: 300, throttle_per_s: 1.0}
-    actuator_feedback: measured
-    flap_trim_elevon_deg: 0.0
-    allocation_variant: flap-secondary
+    <<: *ours_gust_v2
     pitch_compensator: {gain: 1.045, zeros_rad_s: [52.7, 24.3], poles_rad_s: [344.0, 15.6]}
-  # The designs of issue 14 before the pitch compensator (the same K; the delay
-  # margin of docs/margins.md's tables before it): for side-by-side flights.
-  ours-v2:
-    model: actuator
-    max_position_m: [3, 0.5, 0.3]
-    max_velocity_mps: [1, 1, 0.22]
-    max_euler_deg: [0.65, 1.75, 2]
-    max_rates_deg_s: [2, 24, 2.2]
-    max_thrust_state: 0.2
-    integrators: {alt: 0.3, xtrack: 3.0}
-    max_inputs: {rudder_deg: 1.4, elevon_deg: 0.72, throttle: 0.3}
-    max_actuator_deg: 3.2
-    max_actuator_rate_deg_s: 340
-    actuator_feedback: measured
-  ours-gust-v2:
-    model: actuator
-    max_position_m: [3, 0.5, 0.1]
-    max_velocity_mps: [1, 1, 0.3]
-    max_euler_deg: [0.65, 1.75, 2]
-    max_rates_deg_s: [2, 24, 2.2]
-    max_thrust_state: 0.2
-    integrators: {alt: 0.3, xtrack: 3.0}
-    max_inputs: {rudder_deg: 1.4, elevon_deg: 0.72, throttle: 0.3}
-    max_actuator_deg: 3.2
-    max_actuator_rate_deg_s: 340
-    disturbance: dryden
-    gust_filter_s: 0.05
-    max_command_rate: {rudder_deg_s: 20, elevon_deg_s: 300, throttle_per_s: 1.0}
-    actuator_feedback: measured
-    flap_trim_elevon_deg: 0.0
-    allocation_variant: flap-secondary
+  # The design of issue 14 before the pitch compensator, for side-by-side flights
+  # (`ours` has no compensator: the same set).
+  ours-v2: *ours
   # The designs before issue 14 (the stability margins of docs/margins.md's
   # first tables: the servo and engine states from the controller's models).
   ours-v1:

@@ -110,9 +110,7 @@ def test_the_controller_filters_the_symmetric_elevon_command_only():
     H = C.C @ np.linalg.solve(z * np.eye(C.A.shape[0]) - C.A, C.B) + C.D
     anti = (H[1] - H[2]) / 2.0
     sym = (H[1] + H[2]) / 2.0
-    import flightsw.control.weights as W
-
-    plain = W.load_weights("ours-gust-v2")
+    plain = load_weights("ours-gust-v2")
     sched2 = build_schedule(af, "lq-alloc", plain, [5000.0], [0.45], DT)
     C2 = M.controller_model(sched2, (0, 0), af, DT, "measured")
     H2 = C2.C @ np.linalg.solve(z * np.eye(C2.A.shape[0]) - C2.A, C2.B) + C2.D
