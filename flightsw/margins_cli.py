@@ -89,16 +89,28 @@ def _print_node(n: dict) -> None:
               f"+-{_fmt(n['output_disk_margin_deg'])} deg ({len(n['outputs'])} outputs)")
     print(f"  delay margin {_fmt(n['delay_margin_ms'])} ms (least phase margin over "
           f"crossover of the loops); {n['delay_ticks_all_inputs']} ticks at every input "
-          f"destabilise")
+          f"destabilise; {n['nav_delay_ticks']} ticks of nav-input delay (state, air data "
+          f"and thrust late, surfaces current) destabilise")
     bad = criteria(n)
     print("  MIL-F-9490D / issue 14: " + ("met" if not bad else "NOT met: " + "; ".join(bad)))
     for c in n.get("sim_check", []):
-        what = (f"pitch gain {c['gain']:.3f}" if c["delay_ticks"] == 0
+        what = (f"{c['nav_delay_ticks']} ticks of nav delay" if c["nav_delay_ticks"]
+                else f"pitch gain {c['gain']:.3f}" if c["delay_ticks"] == 0
                 else f"{c['delay_ticks']} ticks of delay")
         print(f"  sim check: {what}: rate peak {c['peak_rate_first_s']:.2e} -> "
               f"{c['peak_rate_last_s']:.2e} rad/s over {c['duration_s']:.1f} s"
               f"{' DIVERGED' if c['diverged'] else ''} ({c['expect']} on the "
               f"{c['margin_plant']} margins: {'confirmed' if c['confirmed'] else 'NOT confirmed'})")
+
+
+def _persists(r: dict) -> bool:
+    """A ``sim_check`` flight whose oscillation did not die out: it grew, diverged, or
+    holds its amplitude (the last second's peak at least 90 % of the one before and 1 %
+    of the kick's). Beyond the upward gain margin (a crossing near the Nyquist
+    frequency) the nonlinear flight settles into an oscillation of constant amplitude,
+    a limit cycle, instead of diverging."""
+    return (r["growth"] >= 1.0 or r["diverged"]
+            or (r["growth_last_s"] >= 0.9 and r["growth"] >= 0.01))
 
 
 def _sim_checks(M, n: dict, sched, loop) -> list[dict]:
@@ -116,13 +128,12 @@ def _sim_checks(M, n: dict, sched, loop) -> list[dict]:
         db = m[key]
         if db is None:
             continue
-        for f, expect in ((0.9, "inside: decays"), (1.1, "outside: grows")):
+        for f, expect in ((0.9, "inside: decays"), (1.1, "outside: grows or persists")):
             g = 10.0 ** (sign * f * db / 20.0)
             r = M.sim_check(n["weights"], "pitch", g, 0, n["alt_m"], n["mach"],
                             actuator_feedback=n["actuator_feedback"], sched=sched)
             r.update({"expect": expect, "margin_plant": M.SIM_PLANT, "margin_db": db,
-                      "confirmed": (r["growth"] < 1.0) == (f < 1.0) and
-                      (not r["diverged"] or f > 1.0)})
+                      "confirmed": _persists(r) == (f > 1.0)})
             out.append(r)
     d = n["delay_ticks_all_inputs"]
     if d:
@@ -130,6 +141,17 @@ def _sim_checks(M, n: dict, sched, loop) -> list[dict]:
             if k > 0:
                 r = M.sim_check(n["weights"], "pitch", 1.0, k, n["alt_m"], n["mach"],
                                 actuator_feedback=n["actuator_feedback"], sched=sched)
+                grows = r["growth"] > 1.0 or r["diverged"]
+                r.update({"expect": expect, "margin_plant": M.SIM_PLANT,
+                          "confirmed": grows == (k == d)})
+                out.append(r)
+    d = n["nav_delay_ticks"]
+    if d:
+        for k, expect in ((d - 1, "inside: decays"), (d, "outside: grows")):
+            if k > 0:
+                r = M.sim_check(n["weights"], "pitch", 1.0, 0, n["alt_m"], n["mach"],
+                                actuator_feedback=n["actuator_feedback"], sched=sched,
+                                nav_delay_ticks=k)
                 grows = r["growth"] > 1.0 or r["diverged"]
                 r.update({"expect": expect, "margin_plant": M.SIM_PLANT,
                           "confirmed": grows == (k == d)})

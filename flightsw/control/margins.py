@@ -467,7 +467,8 @@ def analyse(loop: Loop, w: np.ndarray | None = None, output_disk: bool = True) -
     res.update({"disk_margin_alpha": a, "disk_margin_db": _num(g), "disk_margin_deg": _num(p),
                 "disk_margin_w_rad_s": wa, "disk_margin_alpha_unscaled": a_u,
                 "delay_margin_ms": _num(min(dms) * 1000.0),
-                "delay_ticks_all_inputs": delay_ticks(loop, Lin)})
+                "delay_ticks_all_inputs": delay_ticks(loop, Lin),
+                "nav_delay_ticks": nav_delay_ticks(loop)})
     if output_disk:
         Lo = loop.loop_out()
         n_o = Lo.B.shape[1]
@@ -498,6 +499,51 @@ def delay_ticks(loop: Loop, Lin: StateSpace | None = None, n_max: int = 20) -> i
         for j in range(1, d):
             A[n + j * m:n + (j + 1) * m, n + (j - 1) * m:n + j * m] = np.eye(m)
         if spectral_radius(A) >= 1.0:
+            return d
+    return None
+
+
+#: the plant outputs a late nav input delays (the INS and air-data state and the
+#: engine's, as ``InProcessHal``'s ``nav_delay_s``); the surfaces' positions and
+#: rates come from the servo feedback and stay current
+NAV_DELAYED_OUTPUTS = tuple(range(12)) + (OUTPUTS.index("thrust_state"),)
+
+
+def nav_delay_ticks(loop: Loop, n_max: int = 20,
+                    delayed: tuple[int, ...] = NAV_DELAYED_OUTPUTS) -> int | None:
+    """Smallest whole number of ticks of nav-input delay that destabilises the loop.
+
+    The outputs ``delayed`` (indices into :data:`OUTPUTS`) reach the controller
+    ``d`` ticks late, the others on time: a loop broken at the outputs but
+    delayed on only part of them, which no single-loop margin describes. With
+    every output delayed and a static controller it equals
+    :func:`delay_ticks`; with the surfaces current it is what a late INS does
+    to a controller that also reads its servos.
+    """
+    P, K = loop.plant, loop.ctrl
+    sel = np.asarray(delayed, int)
+    m = sel.size
+    fresh = np.ones(P.C.shape[0], bool)
+    fresh[sel] = False
+    C_fresh = P.C * fresh[:, None]
+    n_p, n_c = P.A.shape[0], K.A.shape[0]
+    for d in range(1, n_max + 1):
+        # state: plant, controller, then d samples of the delayed outputs (newest first)
+        N = n_p + n_c + d * m
+        Y = np.zeros((P.C.shape[0], N))  # what the controller reads, over the state
+        Y[:, :n_p] = C_fresh
+        Y[sel, n_p + n_c + (d - 1) * m + np.arange(m)] = 1.0  # the oldest sample
+        U = K.D @ Y
+        U[:, n_p:n_p + n_c] += K.C
+        A = P.B @ U
+        A[:, :n_p] += P.A
+        Ak = K.B @ Y
+        Ak[:, n_p:n_p + n_c] += K.A
+        Z = np.zeros((d * m, N))
+        Z[:m, :n_p] = P.C[sel]
+        for j in range(1, d):
+            Z[j * m:(j + 1) * m, n_p + n_c + (j - 1) * m:n_p + n_c + j * m] = np.eye(m)
+        if spectral_radius(np.vstack([A, Ak, Z])) >= 1.0:
             return d
     return None
 
@@ -1012,15 +1058,20 @@ def perturbed_hal(G: np.ndarray, delay_ticks: int = 0) -> Callable:
 def sim_check(weights: str, loop_name: str = "pitch", gain: float = 1.0, delay_ticks: int = 0,
               alt_m: float = 5000.0, mach: float = 0.45, duration_s: float = 6.0,
               kick: dict | None = None, dt: float = 0.01,
-              actuator_feedback: str = "model", sched=None) -> dict:
+              actuator_feedback: str = "model", sched=None, nav_delay_ticks: int = 0) -> dict:
     """Fly the nonlinear simulator with a gain or delay at the actuator inputs.
 
     The controller (:class:`LqAllocController`) flies the design trim's path
-    from a small kick (default a pitch-rate of 0.01 rad/s), with
-    ``gain`` on loop ``loop_name`` and ``delay_ticks`` at every input
-    (:class:`PerturbedInputs`). Returns the pitch and roll rate deviation's
-    peak over the first and the last second, their ratio ``growth`` (> 1:
-    the oscillation grows) and whether the flight diverged.
+    from a small kick (default a pitch-rate of 0.01 rad/s), with ``gain`` on
+    loop ``loop_name`` and ``delay_ticks`` at every input
+    (:class:`PerturbedInputs`), and ``nav_delay_ticks`` of delay on the nav
+    input's state, air data and thrust (:data:`NAV_DELAYED_OUTPUTS`; the
+    surfaces' feedback current, as ``InProcessHal``'s ``nav_delay_s``).
+    Returns the pitch and roll rate deviation's peak over the first and the
+    last second, their ratio ``growth`` (> 1: the oscillation grows), the
+    last second's peak over the one before (``growth_last_s``: near 1 for an
+    oscillation of constant amplitude, a limit cycle) and whether the flight
+    diverged.
     """
     from flightsw.control.design import build_schedule, design_trim
     from flightsw.control.lq_alloc import LqAllocController
@@ -1064,17 +1115,29 @@ def sim_check(weights: str, loop_name: str = "pitch", gain: float = 1.0, delay_t
     ctrl = LqAllocController.for_airframe(sched, af)
     _set_feedback(ctrl, actuator_feedback)
     ctrl.reset(u0)
+    if nav_delay_ticks < 0:
+        raise ValueError(f"nav_delay_ticks must be >= 0, got {nav_delay_ticks}")
     nav = sim.nav
+    n_late = NAV_ACT.start  # time stamp, state, air data, thrust
+    ring = np.tile(nav, (nav_delay_ticks + 1, 1))
+    late = nav.copy()
     rates = np.zeros((n, 2))
     diverged = False
     for k in range(n):
         rates[k] = nav[NAV_X][[10, 9]] - x0[[10, 9]]
         ref = x0.copy()
         ref[:3] += v_ned * (k * dt)
+        if nav_delay_ticks:
+            ring[k % ring.shape[0]] = nav
+            np.copyto(late, nav)
+            late[:n_late] = ring[(k + 1) % ring.shape[0], :n_late]
+            seen = late
+        else:
+            seen = nav
         if actuator_feedback != "model":
-            ctrl.measure(nav[NAV_ACT], nav[NAV_THRUST])
-        u = ctrl.step(nav[NAV_X], nav[NAV_ALT], nav[NAV_MACH], ref, 0.0, dt,
-                      nav[NAV_ALPHA], nav[NAV_BETA], nav[NAV_VT])
+            ctrl.measure(seen[NAV_ACT], seen[NAV_THRUST])
+        u = ctrl.step(seen[NAV_X], seen[NAV_ALT], seen[NAV_MACH], ref, 0.0, dt,
+                      seen[NAV_ALPHA], seen[NAV_BETA], seen[NAV_VT])
         nav = sim.step(pert.apply(u))
         if not np.all(np.isfinite(nav)) or abs(nav[NAV_X][10]) > 2.0 or nav[NAV_ALT] < 0:
             diverged = True
@@ -1083,7 +1146,10 @@ def sim_check(weights: str, loop_name: str = "pitch", gain: float = 1.0, delay_t
     m = int(round(1.0 / dt))
     first = float(np.max(np.abs(rates[:m])))
     last = float(np.max(np.abs(rates[-m:])))
+    prev = float(np.max(np.abs(rates[-2 * m:-m]))) if len(rates) >= 2 * m else first
     return {"weights": weights, "loop": loop_name, "gain": gain, "delay_ticks": delay_ticks,
+            "nav_delay_ticks": nav_delay_ticks,
             "alt_m": alt_m, "mach": mach, "duration_s": len(rates) * dt,
             "peak_rate_first_s": first, "peak_rate_last_s": last,
-            "growth": last / first if first > 0 else math.inf, "diverged": diverged}
+            "growth": last / first if first > 0 else math.inf,
+            "growth_last_s": last / prev if prev > 0 else math.inf, "diverged": diverged}

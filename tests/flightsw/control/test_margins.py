@@ -131,6 +131,36 @@ def ours():
                           [5000.0], [0.45], 0.01)
 
 
+def _scalar_loop(k: float, out: int = 0) -> M.Loop:
+    """x+ = x + u on the first command, read as plant output ``out``; u = -k y."""
+    C = np.zeros((M.N_Y, 1))
+    C[out, 0] = 1.0
+    B = np.zeros((1, 5))
+    B[0, 0] = 1.0
+    plant = M.StateSpace(np.ones((1, 1)), B, C, np.zeros((M.N_Y, 5)), 0.01)
+    D = np.zeros((5, M.N_Y))
+    D[0, out] = -k
+    ctrl = M.StateSpace(np.zeros((1, 1)), np.zeros((1, M.N_Y)), np.zeros((5, 1)), D, 0.01)
+    return M.Loop(plant, ctrl, 0.0, 0.0, "scalar")
+
+
+@pytest.mark.parametrize("k", [0.15, 0.3, 0.6, 0.9])
+def test_nav_delay_ticks_against_the_characteristic_roots(k):
+    # x(n+1) = x(n) - k x(n-d): z^(d+1) - z^d + k = 0; the first d with a root on or
+    # outside the unit circle, from numpy's polynomial roots
+    def unstable(d: int) -> bool:
+        p = np.zeros(d + 2)
+        p[0], p[1], p[-1] = 1.0, -1.0, p[-1] + k
+        return bool(np.max(np.abs(np.roots(p))) >= 1.0)
+
+    expect = next(d for d in range(1, 21) if unstable(d))
+    assert M.nav_delay_ticks(_scalar_loop(k)) == expect  # Xn: a nav output
+    # a static controller with every output late: the same as a delay at the inputs
+    assert M.delay_ticks(_scalar_loop(k)) == expect
+    # read from the servo feedback (current): no nav delay can destabilise it
+    assert M.nav_delay_ticks(_scalar_loop(k, out=M.OUTPUTS.index("rudder_pos"))) is None
+
+
 def test_linear_controller_reproduces_the_controller(ours):
     # LqAllocController + ConstrainedAllocator, 400 ticks of a small random nav walk;
     # small enough for the unsaturated region the linear loop is (the shipped `ours`

@@ -8,7 +8,7 @@ margin of 30 ms; ``ours`` has no compensator and misses it (a strict expected
 failure, which turns into a failure the day it meets it). A nonlinear check at the
 default point (5000 m Mach 0.45) flies the pitch gain just inside and outside
 the linear downward margin, and the whole ticks of delay either side of the
-linear answer.
+linear answer, at the inputs and on the nav input.
 """
 
 from __future__ import annotations
@@ -97,6 +97,14 @@ def test_nonlinear_check_at_the_default_point(gust):
                         sched=gust, **FB)
     long = M.sim_check("ours-gust", "pitch", 1.0, delay_ticks=d, duration_s=3.0, sched=gust,
                        **FB)
+    assert short["growth"] < 1.0 < long["growth"]
+    # a late nav input (state, air data and thrust; the surfaces' feedback current)
+    d = n["nav_delay_ticks"]
+    assert d >= 2
+    short = M.sim_check("ours-gust", "pitch", 1.0, duration_s=3.0, sched=gust,
+                        nav_delay_ticks=d - 1, **FB)
+    long = M.sim_check("ours-gust", "pitch", 1.0, duration_s=3.0, sched=gust,
+                       nav_delay_ticks=d, **FB)
     assert short["growth"] < 1.0 < long["growth"]
 
 
