@@ -57,7 +57,11 @@ sets:
   # an expensive elevon (0.72 deg) and a tight vertical velocity (the pitch
   # loop's low-frequency gain, its downward gain margin), a loose pitch rate,
   # small servo-state maxima. The design before issue 14 is `ours-v1`.
-  ours: &ours
+  # `ours-v2` is that design; `ours` flies it with its own pitch compensator
+  # (docs/margins.md: a search over the compensator for the delay margin with
+  # every other margin kept at the worst nodes, 4000 m Mach 0.5, 5000 m Mach 0.5
+  # and 6000 m Mach 0.4).
+  ours-v2: &ours_v2
     model: actuator
     max_position_m: [3, 0.5, 0.3]
     max_velocity_mps: [1, 1, 0.22]
@@ -69,6 +73,9 @@ sets:
     max_actuator_deg: 3.2
     max_actuator_rate_deg_s: 340
     actuator_feedback: measured
+  ours:
+    <<: *ours_v2
+    pitch_compensator: {gain: 1.121, zeros_rad_s: [46.626, 29.03], poles_rad_s: [334.324, 14.298]}
   # Ours for turbulence (docs/turbulence.md): the Bryson maxima of `ours` but a
   # three times tighter altitude (0.1 m: with the flap as secondary pitch
   # effector there is the pitch authority for it; 0.3 m left the hold in
@@ -113,9 +120,6 @@ sets:
   ours-gust:
     <<: *ours_gust_v2
     pitch_compensator: {gain: 1.045, zeros_rad_s: [52.7, 24.3], poles_rad_s: [344.0, 15.6]}
-  # The design of issue 14 before the pitch compensator, for side-by-side flights
-  # (`ours` has no compensator: the same set).
-  ours-v2: *ours
   # The designs before issue 14 (the stability margins of docs/margins.md's
   # first tables: the servo and engine states from the controller's models).
   ours-v1:

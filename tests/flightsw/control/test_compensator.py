@@ -85,10 +85,17 @@ def test_a_bad_compensator_names_its_key(tmp_path, bad, key):
     assert str(p) in str(exc.value)
 
 
-def test_the_default_set_flies_a_compensator_and_the_designs_before_it_none():
-    assert load_weights("ours-gust").pitch_compensator is not None
-    for name in ("ours", "ours-v2", "ours-gust-v2", "ours-v1", "ours-gust-v1"):
+def test_the_flown_sets_fly_a_compensator_and_the_designs_before_it_none():
+    for name in ("ours", "ours-gust"):
+        assert load_weights(name).pitch_compensator is not None, name
+    for name in ("ours-v2", "ours-gust-v2", "ours-v1", "ours-gust-v1"):
         assert load_weights(name).pitch_compensator is None, name
+    # the compensator is all that differs from the design before it
+    for name, before in (("ours", "ours-v2"), ("ours-gust", "ours-gust-v2")):
+        a, b = load_weights(name), load_weights(before)
+        assert np.array_equal(a.state_max, b.state_max)
+        assert np.array_equal(a.input_max, b.input_max)
+        assert a.allocation_variant == b.allocation_variant
 
 
 def test_the_controller_filters_the_symmetric_elevon_command_only():

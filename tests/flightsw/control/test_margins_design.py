@@ -3,12 +3,11 @@
 The worst schedule node of each weight set the controller flies (4000 m Mach
 0.5, where the airframe diverges fastest in pitch, +18.9 rad/s): every loop
 at a time at least 6 dB both ways and 45 deg, the input disk margin at least
-6 dB / 36 deg, and for ``ours-gust`` (with its pitch compensator) the delay
-margin of 30 ms; ``ours`` has no compensator and misses it (a strict expected
-failure, which turns into a failure the day it meets it). A nonlinear check at the
-default point (5000 m Mach 0.45) flies the pitch gain just inside and outside
-the linear downward margin, and the whole ticks of delay either side of the
-linear answer, at the inputs and on the nav input.
+6 dB / 36 deg, and the delay margin of 30 ms (each set with its pitch
+compensator). A nonlinear check at the default point (5000 m Mach 0.45) flies
+the pitch gain just inside and outside the linear downward margin, and the
+whole ticks of delay either side of the linear answer, at the inputs and on
+the nav input.
 """
 
 from __future__ import annotations
@@ -59,13 +58,7 @@ def test_worst_node_meets_gain_phase_and_disk_margins(weights):
     assert all("delay" in c for c in n["criteria_failed"])
 
 
-@pytest.mark.parametrize("weights", [
-    "ours-gust",
-    pytest.param("ours", marks=pytest.mark.xfail(
-        strict=True, raises=AssertionError,
-        reason="issue 14: ours (sitl-ours) flies no pitch compensator yet: 16.7 ms at the "
-        "worst node, short of 30 ms (docs/margins.md)")),
-])
+@pytest.mark.parametrize("weights", ["ours", "ours-gust"])
 def test_worst_node_delay_margin_at_least_30_ms(weights):
     rc, n = _worst_node(weights)
     assert n["delay_margin_ms"] >= 30.0 and rc == 0
