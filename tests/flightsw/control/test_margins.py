@@ -270,3 +270,17 @@ def test_cli_bad_input_is_one_line(capsys, argv, text):
     assert text in err
     assert len(err.strip().splitlines()) == 1
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("growth, last, diverged, persists", [
+    (20.0, 1.7, False, True),     # grew
+    (0.5, 0.5, True, True),       # diverged
+    (0.11, 0.95, False, True),    # a limit cycle at a tenth of the kick
+    (9e-5, 0.22, False, False),   # decayed
+    (6.6e-4, 1.13, False, False),  # decayed to noise, whatever its last ratio
+    (0.3, 0.6, False, False),     # still decaying
+])
+def test_sim_check_verdict_counts_a_limit_cycle_as_outside(growth, last, diverged, persists):
+    from flightsw.margins_cli import _persists
+
+    assert _persists({"growth": growth, "growth_last_s": last, "diverged": diverged}) is persists
