@@ -1,7 +1,8 @@
 """Issue 14's margins of the shipped design, through ``flightsw margins`` (docs/margins.md).
 
-The worst schedule node of each weight set the controller flies (4000 m Mach
-0.5, where the airframe diverges fastest in pitch, +18.9 rad/s): every loop
+The worst schedule nodes of each weight set the controller flies (4000 m Mach
+0.5, where the airframe diverges fastest in pitch, +18.9 rad/s, and 6000 m
+Mach 0.4, where `ours`' disk margin is least): every loop
 at a time at least 6 dB both ways and 45 deg, the input disk margin at least
 6 dB / 36 deg, and the delay margin of 30 ms (each set with its pitch
 compensator). A nonlinear check at the default point (5000 m Mach 0.45) flies
@@ -21,19 +22,21 @@ import pytest
 
 from flightsw.control import margins as M
 
-WORST = (4000.0, 0.5)
+#: the worst nodes of the schedule: 4000 m Mach 0.5 for the delay margin (and
+#: every margin of ours-gust), 6000 m Mach 0.4 for ours' disk margin
+WORST = [(4000.0, 0.5), (6000.0, 0.4)]
 FB = {"actuator_feedback": "measured"}
 
 
 @functools.cache
-def _worst_node(weights: str) -> tuple[int, dict]:
-    """``flightsw margins --json`` at the worst node (once per weight set: the met
-    criteria and the delay margin's expected failure read the same run)."""
+def _worst_node(weights: str, node: tuple[float, float]) -> tuple[int, dict]:
+    """``flightsw margins --json`` at one node (once per weight set and node: both
+    tests read the same run)."""
     from flightsw.margins_cli import main
 
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
-        rc = main(["--weights", weights, "--alt", str(WORST[0]), "--mach", str(WORST[1]),
+        rc = main(["--weights", weights, "--alt", str(node[0]), "--mach", str(node[1]),
                    "--json", "--no-output-disk"])
     out = json.loads(buf.getvalue())
     assert out["actuator_feedback"] == "measured"
@@ -41,9 +44,10 @@ def _worst_node(weights: str) -> tuple[int, dict]:
     return rc, n
 
 
+@pytest.mark.parametrize("node", WORST)
 @pytest.mark.parametrize("weights", ["ours", "ours-gust"])
-def test_worst_node_meets_gain_phase_and_disk_margins(weights):
-    rc, n = _worst_node(weights)
+def test_worst_node_meets_gain_phase_and_disk_margins(weights, node):
+    rc, n = _worst_node(weights, node)
     assert n["stable"]
     for name, m in n["inputs"].items():
         if name == "flap":  # never moved: no loop
@@ -58,9 +62,10 @@ def test_worst_node_meets_gain_phase_and_disk_margins(weights):
     assert all("delay" in c for c in n["criteria_failed"])
 
 
+@pytest.mark.parametrize("node", WORST)
 @pytest.mark.parametrize("weights", ["ours", "ours-gust"])
-def test_worst_node_delay_margin_at_least_30_ms(weights):
-    rc, n = _worst_node(weights)
+def test_worst_node_delay_margin_at_least_30_ms(weights, node):
+    rc, n = _worst_node(weights, node)
     assert n["delay_margin_ms"] >= 30.0 and rc == 0
 
 
