@@ -135,23 +135,17 @@ def _sim_checks(M, n: dict, sched, loop) -> list[dict]:
             r.update({"expect": expect, "margin_plant": M.SIM_PLANT, "margin_db": db,
                       "confirmed": _persists(r) == (f > 1.0)})
             out.append(r)
-    d = n["delay_ticks_all_inputs"]
-    if d:
+    # whole ticks either side of the linear answer: at every input, and on the nav input
+    for key, arg in (("delay_ticks_all_inputs", "delay_ticks"),
+                     ("nav_delay_ticks", "nav_delay_ticks")):
+        d = n[key]
+        if not d:
+            continue
         for k, expect in ((d - 1, "inside: decays"), (d, "outside: grows")):
             if k > 0:
-                r = M.sim_check(n["weights"], "pitch", 1.0, k, n["alt_m"], n["mach"],
-                                actuator_feedback=n["actuator_feedback"], sched=sched)
-                grows = r["growth"] > 1.0 or r["diverged"]
-                r.update({"expect": expect, "margin_plant": M.SIM_PLANT,
-                          "confirmed": grows == (k == d)})
-                out.append(r)
-    d = n["nav_delay_ticks"]
-    if d:
-        for k, expect in ((d - 1, "inside: decays"), (d, "outside: grows")):
-            if k > 0:
-                r = M.sim_check(n["weights"], "pitch", 1.0, 0, n["alt_m"], n["mach"],
+                r = M.sim_check(n["weights"], "pitch", 1.0, alt_m=n["alt_m"], mach=n["mach"],
                                 actuator_feedback=n["actuator_feedback"], sched=sched,
-                                nav_delay_ticks=k)
+                                **{arg: k})
                 grows = r["growth"] > 1.0 or r["diverged"]
                 r.update({"expect": expect, "margin_plant": M.SIM_PLANT,
                           "confirmed": grows == (k == d)})
