@@ -177,7 +177,7 @@ METRICS: dict[str, str] = {
 CRITERION_OPS = ("max", "min", "equals")
 REPORT_KEYS = ("worst", "rank_by", "group_by", "metrics", "histograms")
 TOP_KEYS = ("kind", "name", "description", "seed", "runs", "parameters", "criteria", "report",
-            "notes")
+            "notes", "extends")
 #: error metrics of the report's sensitivity table and histograms, by default
 DEFAULT_REPORT_METRICS = ("max_alt_error_m", "rms_alt_error_m", "max_path_error_m",
                           "max_bank_error_deg", "max_attitude_error_deg", "time_at_limit_s")
@@ -273,6 +273,46 @@ def _check_value(path: Path, key: str, target: str, tgt: Target, v: Any) -> None
                               f"expected one of {sets}")
 
 
+def _with_base(path: Path, data: dict[str, Any], seen: tuple[str, ...]) -> dict[str, Any]:
+    """``data`` over the campaign it ``extends`` (checked on its own first).
+
+    The child's ``parameters`` are merged over the base's, name by name (a
+    parameter set to ``null`` is dropped); ``criteria`` and ``report`` likewise
+    key by key; every other key replaces the base's. The same seed and the
+    same parameter names give run ``i`` the base's run ``i``'s draws (the
+    draws are per run and per name), so a child that changes only the
+    architecture flies the base's runs paired, index for index.
+    """
+    base_name = data.get("extends")
+    if base_name is None:
+        return data
+    if not isinstance(base_name, str) or not base_name:
+        raise ConfigError(path, "extends", f"expected a campaign name or file, got {base_name!r}")
+    try:
+        base_path = resolve_config(base_name, "campaigns")
+    except ConfigError as exc:
+        raise ConfigError(path, "extends", str(exc)) from None
+    if str(base_path) in seen + (str(path),):
+        raise ConfigError(path, "extends", f"{base_name!r} extends this file again (a cycle)")
+    base = _with_base(base_path, load_yaml(base_path), seen + (str(path),))
+    load_campaign(base_path)  # the base's own errors name the base file
+    out = {k: v for k, v in base.items() if k not in ("extends", "notes")}
+    for key, val in data.items():
+        if key in ("parameters", "criteria", "report") and isinstance(val, dict) and (
+                isinstance(out.get(key), dict)):
+            merged = dict(out[key])
+            for k, v in val.items():
+                if v is None:
+                    merged.pop(k, None)
+                else:
+                    merged[k] = v
+            out[key] = merged
+        elif key != "extends":
+            out[key] = val
+    out["extends"] = base_name
+    return out
+
+
 def load_campaign(name_or_path: str | Path) -> Campaign:
     """Read and check a campaign file (``config/campaigns/NAME.yaml`` or a path).
 
@@ -285,7 +325,7 @@ def load_campaign(name_or_path: str | Path) -> Campaign:
     from flightsw.campaign.sampling import parse_distribution
 
     path = resolve_config(name_or_path, "campaigns")
-    data = load_yaml(path)
+    data = _with_base(path, load_yaml(path), ())
     root = Section(data, path)
     root.only(TOP_KEYS)
     if root.str("kind", "") != "campaign":

@@ -97,10 +97,56 @@ def test_loader_errors_name_the_file_and_the_key(tmp_path, edit, key, words):
 
 
 def test_shipped_campaigns_load():
-    for name in ("default", "smoke", "turbulence-sweep"):
+    for name in ("default", "default-thesis", "smoke", "turbulence-sweep"):
         c = load_campaign(name)
         assert c.runs >= 24 and c.criteria
     assert load_campaign("turbulence-sweep").grid_size == 24
+
+
+def test_a_campaign_that_extends_another_flies_its_runs_paired(tmp_path):
+    base = _write(tmp_path, GOOD, "base.yaml")
+    child = _write(tmp_path, f"""\
+        kind: campaign
+        name: child
+        extends: {base}
+        runs: 12
+        parameters:
+          arch: thesis-force
+          nav.delay_s: null
+          factors.cm_q: {{dist: uniform, low: 0.9, high: 1.1}}
+        criteria:
+          max_alt_error_m: {{max: 5.0}}
+        """, "child.yaml")
+    b, c = load_campaign(str(base)), load_campaign(str(child))
+    assert (c.name, c.runs, c.seed, c.grid_size) == ("child", 12, 7, 1)
+    assert "nav.delay_s" not in c.parameters and "factors.cm_q" in c.parameters
+    assert {(k.metric, k.value) for k in c.criteria} == {("departed", False),
+                                                         ("max_alt_error_m", 5.0)}
+    # run i of the child has run i's draws of the base, but for what it changed
+    for i in range(c.runs):
+        sb, sc = sample(b, i), sample(c, i)
+        assert sc.pop("arch") == "thesis-force" and 0.9 <= sc.pop("factors.cm_q") <= 1.1
+        sb.pop("arch")
+        sb.pop("nav.delay_s")
+        assert sc == sb
+    # the base's content is part of the child's digest (--resume refuses an edit of either)
+    d0 = c.digest
+    base.write_text(GOOD.replace("high: 1.3", "high: 1.25"), encoding="utf-8")
+    assert load_campaign(str(child)).digest != d0
+    # the base's own errors name the base file; a cycle and a missing base name the child
+    base.write_text(GOOD.replace("seed: 7", "seed: seven"), encoding="utf-8")
+    with pytest.raises(ConfigError) as e:
+        load_campaign(str(child))
+    assert (e.value.path, e.value.key) == (str(base), "seed")
+    base.write_text(GOOD.replace("kind: campaign", f"kind: campaign\nextends: {child}"),
+                    encoding="utf-8")
+    with pytest.raises(ConfigError) as e:
+        load_campaign(str(child))
+    assert e.value.key == "extends" and "cycle" in str(e.value)
+    nowhere = _write(tmp_path, "kind: campaign\nname: x\nextends: nowhere\n", "nowhere.yaml")
+    with pytest.raises(ConfigError) as e:
+        load_campaign(str(nowhere))
+    assert (e.value.path, e.value.key) == (str(nowhere), "extends")
 
 
 # ------------------------------------------------------------------------ draws
