@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.aero.interp import interp2v, interp3v, interp4s
+from sim.aero.interp import axis_weights, contract2, contract3, contract4s
 from sim.perturb import FA_CM_ALPHA, N_AERO_FACTORS
 from src_common.config import Airframe
 from src_common.jit import njit
@@ -153,8 +153,16 @@ def load_tables(path: str | Path | None = None) -> AeroTables:
     # vlm_beta (mach, 3) as a 2-D table over (mach, dummy) for the 2-D kernel
     vbeta2 = f(np.repeat(vbeta[:, None, :], 2, axis=1))
     dummy = np.array([0.0, 1.0])
-    idx = np.zeros(16, dtype=np.int64)
-    w = np.zeros(16)
+    # a grid equal to another is made that array, so that the kernel computes its
+    # stencil once (aero_coefficients' _same)
+    if np.array_equal(sym_cd_alpha, alpha):
+        sym_cd_alpha = alpha
+    if np.array_equal(flap_cd_alpha, alpha):
+        flap_cd_alpha = alpha
+    if np.array_equal(vmach, mach):
+        vmach = mach
+    idx = np.zeros(_N_STENCIL, dtype=np.int64)
+    w = np.zeros(_N_STENCIL)
     buf = np.zeros(64)  # 0-36 the lookups, 40-59 CM(alpha = 0) for a perturbed slope
     tabs = (
         alpha, alt, mach, sd,  # 0-3
@@ -172,6 +180,19 @@ def geometry_vector(af: Airframe) -> np.ndarray:
     arm = af.moment_arm_body_m
     return np.array([af.ref.area_m2, af.ref.span_m, af.ref.chord_m,
                      af.ref.pitch_moment_length_m, arm[0], arm[1], arm[2]])
+
+
+# offsets of each axis' stencil in the kernel's idx/w scratch (4 entries each)
+(_O_ALPHA, _O_ALT, _O_MACH, _O_SYM_ALT, _O_SYM, _O_SYM_ALPHA, _O_FLAP, _O_FLAP_ALT,
+ _O_FLAP_ALPHA, _O_DIFF, _O_VLM_MACH, _O_RUDDER, _O_VLM_DIFF, _O_DUMMY, _O_ALPHA0) = range(
+    0, 60, 4)
+_N_STENCIL = 64
+
+
+@njit
+def _same(a, b):
+    """``a`` and ``b`` are one array (load_tables shares a grid that equals another)."""
+    return a.shape[0] == b.shape[0] and a.ctypes.data == b.ctypes.data
 
 
 @njit
@@ -201,38 +222,56 @@ def aero_coefficients(tabs, geom, alpha, beta, vt, mach, alt, surf, p, q, r, com
     pn = p * span / (2.0 * v) * 57.29577951308232
     qn = q * chord / (2.0 * v) * 57.29577951308232
     rn = r * span / (2.0 * v) * 57.29577951308232
-    mask = 0
+    # Each axis' stencil once per evaluation (_O_* offsets into idx/w), shared by
+    # every table on that axis; a grid that load_tables found equal to another is
+    # the same array, and its stencil is that one's (the same numbers either way)
+    ma = axis_weights(ga, a_deg, idx, w, _O_ALPHA)
+    mh = axis_weights(gh, alt, idx, w, _O_ALT)
+    mm = axis_weights(gm, mach, idx, w, _O_MACH)
+    msh = axis_weights(sh, alt, idx, w, _O_SYM_ALT)
+    msg = axis_weights(sg, ds, idx, w, _O_SYM)
+    o_sca = _O_ALPHA
+    if not _same(sca, ga):
+        o_sca = _O_SYM_ALPHA
+        axis_weights(sca, a_deg, idx, w, o_sca)
+    mask = ma | mh * 2 | mm * 4 | msg * 8 | msh * 2
     s = buf[0:20]
-    m = interp3v(ga, gh, gm, sd, a_deg, alt, mach, s, idx, w)
-    mask |= (m & 1) * 1 | ((m >> 1) & 1) * 2 | ((m >> 2) & 1) * 4
+    contract3(sd, idx, w, _O_ALPHA, _O_ALT, _O_MACH, s)
     # symmetric elevon increments (defl, alt, mach)
     e = buf[20:24]
-    m = interp3v(sg, sh, gm, st, ds, alt, mach, e, idx, w)
-    mask |= (m & 1) * 8 | ((m >> 1) & 1) * 2 | ((m >> 2) & 1) * 4
-    dcd_e, m = interp4s(sca, sg, sh, gm, sdcd, a_deg, ds, alt, mach, idx, w)
-    mask |= ((m >> 1) & 1) * 8
+    contract3(st, idx, w, _O_SYM, _O_SYM_ALT, _O_MACH, e)
+    dcd_e = contract4s(sdcd, idx, w, o_sca, _O_SYM, _O_SYM_ALT, _O_MACH)
     # split flap (held at zero in the jet regime: the zero node gives exactly 0)
     fl0 = 0.0
     fl1 = 0.0
     dcd_f = 0.0
     if df != 0.0:
+        mfg = axis_weights(fg, df, idx, w, _O_FLAP)
+        mfh = axis_weights(fh, alt, idx, w, _O_FLAP_ALT)
+        o_fca = _O_ALPHA
+        if not _same(fca, ga):
+            o_fca = _O_FLAP_ALPHA
+            axis_weights(fca, a_deg, idx, w, o_fca)
         fv = buf[24:28]
-        m = interp3v(fg, fh, gm, ft, df, alt, mach, fv, idx, w)
-        mask |= (m & 1) * 64 | ((m >> 1) & 1) * 2
+        contract3(ft, idx, w, _O_FLAP, _O_FLAP_ALT, _O_MACH, fv)
+        mask |= mfg * 64 | mfh * 2
         fl0 = fv[0]
         fl1 = fv[1]
-        dcd_f, m = interp4s(fca, fg, fh, gm, fdcd, a_deg, df, alt, mach, idx, w)
-        mask |= ((m >> 1) & 1) * 64
+        dcd_f = contract4s(fdcd, idx, w, o_fca, _O_FLAP, _O_FLAP_ALT, _O_MACH)
     # differential elevon rolling moment: odd in dd
     dv = buf[28:29]
     add = dd if dd >= 0.0 else -dd
-    m = interp3v(dgrid, gh, gm, dtab, add, alt, mach, dv, idx, w)
-    mask |= (m & 1) * 16
+    mask |= axis_weights(dgrid, add, idx, w, _O_DIFF) * 16
+    contract3(dtab, idx, w, _O_DIFF, _O_ALT, _O_MACH, dv)
     cl_diff = dv[0] if dd >= 0.0 else -dv[0]
     # vortex-lattice lateral data
+    o_vm = _O_MACH
+    if not _same(vm, gm):
+        o_vm = _O_VLM_MACH
+        axis_weights(vm, mach, idx, w, o_vm)
     rv = buf[29:32]
-    m = interp2v(vrg, vm, vr, dr, mach, rv, idx, w)
-    mask |= (m & 1) * 32
+    mask |= axis_weights(vrg, dr, idx, w, _O_RUDDER) * 32
+    contract2(vr, idx, w, _O_RUDDER, o_vm, rv)
     cy_r = rv[0]
     cl_r = rv[1]
     cn_r = rv[2]
@@ -251,11 +290,12 @@ def aero_coefficients(tabs, geom, alpha, beta, vt, mach, alt, surf, p, q, r, com
     clr = s[19]
     dcl_e = e[0]
     dcm_e = e[1]
-    m = interp2v(vdg, vm, vd, add, mach, ev, idx, w)
-    mask |= (m & 1) * 16
+    mask |= axis_weights(vdg, add, idx, w, _O_VLM_DIFF) * 16
+    contract2(vd, idx, w, _O_VLM_DIFF, o_vm, ev)
     cn_e = ev[1] if dd >= 0.0 else -ev[1]
     bv = buf[34:37]
-    interp2v(vm, dummy, vb, mach, 0.0, bv, idx, w)
+    axis_weights(dummy, 0.0, idx, w, _O_DUMMY)
+    contract2(vb, idx, w, o_vm, _O_DUMMY, bv)
     cyb = bv[0]
     bd = b_deg
     if bd > 20.0:
@@ -267,7 +307,8 @@ def aero_coefficients(tabs, geom, alpha, beta, vt, mach, alt, surf, p, q, r, com
     if fa[FA_CM_ALPHA] != 1.0:
         # scale the alpha dependence of CM(alpha, h, M) about alpha = 0, keeping CM0
         s0 = buf[40:60]
-        interp3v(ga, gh, gm, sd, 0.0, alt, mach, s0, idx, w)
+        axis_weights(ga, 0.0, idx, w, _O_ALPHA0)
+        contract3(sd, idx, w, _O_ALPHA0, _O_ALT, _O_MACH, s0)
         cm_a = s0[2] + fa[FA_CM_ALPHA] * (cm_a - s0[2])
     for i in range(6):
         for j in range(5):

@@ -10,6 +10,9 @@ stored value. Multi-dimensional tables are tensor products.
 A table may carry several coefficients in its last dimension ("fused"
 tables): the weights are computed once per lookup and applied to all of them,
 which is what makes a whole-airframe evaluation cheap enough for 100 Hz RK4.
+A caller with several tables on a common axis computes that axis' stencil once
+(:func:`axis_weights`) and contracts each table with it (``contract*``): the
+same products in the same order as ``interp*``, so the same bits.
 
 Inputs outside an axis are clamped to its edge; every function returns a bit
 mask with bit ``k`` set when axis ``k`` was clamped, so that the caller can
@@ -99,25 +102,84 @@ def axis_weights(grid, x, idx, w, off):
 
 
 @njit
-def interp2v(g0, g1, table, x0, x1, out, idx, w):
-    """2-D lookup of a fused table ``table[n0, n1, k]`` into ``out[k]``."""
-    m = axis_weights(g0, x0, idx, w, 0)
-    m |= axis_weights(g1, x1, idx, w, 4) << 1
+def contract2(table, idx, w, oa, ob, out):
+    """``out[k]`` = the 2-D tensor-product sum of ``table[n0, n1, k]`` over the
+    stencils in ``idx``/``w`` at offsets ``oa`` and ``ob`` (from :func:`axis_weights`)."""
     nk = table.shape[2]
     for k in range(nk):
         out[k] = 0.0
     for a in range(4):
-        wa = w[a]
+        wa = w[oa + a]
         if wa == 0.0:
             continue
-        ia = idx[a]
+        ia = idx[oa + a]
         for b in range(4):
-            wb = wa * w[4 + b]
+            wb = wa * w[ob + b]
             if wb == 0.0:
                 continue
-            ib = idx[4 + b]
+            ib = idx[ob + b]
             for k in range(nk):
                 out[k] += wb * table[ia, ib, k]
+
+
+@njit
+def contract3(table, idx, w, oa, ob, oc, out):
+    """:func:`contract2` for a fused table ``table[n0, n1, n2, k]``."""
+    nk = table.shape[3]
+    for k in range(nk):
+        out[k] = 0.0
+    for a in range(4):
+        wa = w[oa + a]
+        if wa == 0.0:
+            continue
+        ia = idx[oa + a]
+        for b in range(4):
+            wb = wa * w[ob + b]
+            if wb == 0.0:
+                continue
+            ib = idx[ob + b]
+            for c in range(4):
+                wc = wb * w[oc + c]
+                if wc == 0.0:
+                    continue
+                ic = idx[oc + c]
+                for k in range(nk):
+                    out[k] += wc * table[ia, ib, ic, k]
+
+
+@njit
+def contract4s(table, idx, w, oa, ob, oc, od):
+    """:func:`contract2` for a scalar table ``table[n0, n1, n2, n3]``; returns the value."""
+    s = 0.0
+    for a in range(4):
+        wa = w[oa + a]
+        if wa == 0.0:
+            continue
+        ia = idx[oa + a]
+        for b in range(4):
+            wb = wa * w[ob + b]
+            if wb == 0.0:
+                continue
+            ib = idx[ob + b]
+            for c in range(4):
+                wc = wb * w[oc + c]
+                if wc == 0.0:
+                    continue
+                ic = idx[oc + c]
+                for d in range(4):
+                    wd = wc * w[od + d]
+                    if wd == 0.0:
+                        continue
+                    s += wd * table[ia, ib, ic, idx[od + d]]
+    return s
+
+
+@njit
+def interp2v(g0, g1, table, x0, x1, out, idx, w):
+    """2-D lookup of a fused table ``table[n0, n1, k]`` into ``out[k]``."""
+    m = axis_weights(g0, x0, idx, w, 0)
+    m |= axis_weights(g1, x1, idx, w, 4) << 1
+    contract2(table, idx, w, 0, 4, out)
     return m
 
 
@@ -127,26 +189,7 @@ def interp3v(g0, g1, g2, table, x0, x1, x2, out, idx, w):
     m = axis_weights(g0, x0, idx, w, 0)
     m |= axis_weights(g1, x1, idx, w, 4) << 1
     m |= axis_weights(g2, x2, idx, w, 8) << 2
-    nk = table.shape[3]
-    for k in range(nk):
-        out[k] = 0.0
-    for a in range(4):
-        wa = w[a]
-        if wa == 0.0:
-            continue
-        ia = idx[a]
-        for b in range(4):
-            wb = wa * w[4 + b]
-            if wb == 0.0:
-                continue
-            ib = idx[4 + b]
-            for c in range(4):
-                wc = wb * w[8 + c]
-                if wc == 0.0:
-                    continue
-                ic = idx[8 + c]
-                for k in range(nk):
-                    out[k] += wc * table[ia, ib, ic, k]
+    contract3(table, idx, w, 0, 4, 8, out)
     return m
 
 
@@ -157,28 +200,7 @@ def interp4s(g0, g1, g2, g3, table, x0, x1, x2, x3, idx, w):
     m |= axis_weights(g1, x1, idx, w, 4) << 1
     m |= axis_weights(g2, x2, idx, w, 8) << 2
     m |= axis_weights(g3, x3, idx, w, 12) << 3
-    s = 0.0
-    for a in range(4):
-        wa = w[a]
-        if wa == 0.0:
-            continue
-        ia = idx[a]
-        for b in range(4):
-            wb = wa * w[4 + b]
-            if wb == 0.0:
-                continue
-            ib = idx[4 + b]
-            for c in range(4):
-                wc = wb * w[8 + c]
-                if wc == 0.0:
-                    continue
-                ic = idx[8 + c]
-                for d in range(4):
-                    wd = wc * w[12 + d]
-                    if wd == 0.0:
-                        continue
-                    s += wd * table[ia, ib, ic, idx[12 + d]]
-    return s, m
+    return contract4s(table, idx, w, 0, 4, 8, 12), m
 
 
 def interp_nd(grids: tuple[np.ndarray, ...], table: np.ndarray, x: tuple[float, ...]):
