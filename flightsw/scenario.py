@@ -174,7 +174,8 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
         stuck: tuple[str, float | None] | None = None,
         stop_at_leg_end: bool = False, *, factors: Any = None,
         nav_noise: dict[str, float] | np.ndarray | None = None, nav_delay_s: float = 0.0,
-        nav_seed: int | None = None, turbulence_scale: float = 1.0,
+        nav_seed: int | None = None, nav_noise_tau_s: dict[str, float] | None = None,
+        turbulence_scale: float = 1.0,
         hal_wrap: Callable[[Any], Any] | None = None) -> dict:
     """Fly one scenario; returns ``{"metrics": ..., "log": ...}``.
 
@@ -206,7 +207,9 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
     ``nav_noise``, ``nav_delay_s``, ``nav_seed``
         White noise and a delay on the nav input, in the in-process HAL
         (:class:`flightsw.hal.inproc.InprocHal`); the noise's generator is
-        seeded with ``nav_seed`` (default: ``seed``).
+        seeded with ``nav_seed`` (default: ``seed``); ``nav_noise_tau_s`` makes
+        the named channels' noise correlated in time (Gauss-Markov, the HAL's
+        ``nav_noise_tau_s``).
     ``turbulence_scale``
         The Dryden gust of ``turbulence`` times this factor (every sigma scaled,
         the scale lengths kept): an intensity between or beyond the standard's
@@ -258,7 +261,8 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
                     actuator_mode=actuators, force_input=(arch == "thesis-force"),
                     turbulence_start=tstart, **extra)
     sim_hal = InprocHal(sim, load_sitl_config().limits, nav_noise=nav_noise,
-                        nav_delay_s=nav_delay_s, noise_seed=seed if nav_seed is None else nav_seed)
+                        nav_delay_s=nav_delay_s, noise_seed=seed if nav_seed is None else nav_seed,
+                        nav_noise_tau_s=nav_noise_tau_s)
     hal = sim_hal if hal_wrap is None else hal_wrap(sim_hal)
     app = FlightApp(hal, spec, schedule=sched)
     tr, xs = start_state(af if factors is None else sim, sched, app.mission)

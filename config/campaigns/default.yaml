@@ -50,6 +50,15 @@ parameters:
   nav.noise.alpha_deg: {dist: uniform, low: 0.0, high: 0.1}
   nav.noise.beta_deg: {dist: uniform, low: 0.0, high: 0.1}
   nav.noise.airspeed_mps: {dist: uniform, low: 0.0, high: 0.2}
+  # The INS's attitude, velocity and position are integrals of its inertial
+  # sensors (blended with GPS): their errors wander rather than jump between
+  # samples, so they are first-order Gauss-Markov with 1 s correlation (still
+  # faster than an aided INS's errors). White per sample, 0.05 deg of attitude
+  # noise would need about 7 deg/s of rate error from one 10 ms sample to the
+  # next, beside the 0.1 deg/s the rate noise has; rates and air data stay white.
+  nav.noise_tau_s.attitude_deg: 1.0
+  nav.noise_tau_s.velocity_mps: 1.0
+  nav.noise_tau_s.position_m: 1.0
 criteria:
   departed: {equals: false}
   lost_control: {equals: false}

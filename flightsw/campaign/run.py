@@ -115,6 +115,8 @@ def fly_arguments(params: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
     factors = {k.split(".", 1)[1]: v for k, v in params.items() if k.startswith("factors.")}
     noise = {k.split(".", 2)[2]: v for k, v in params.items() if k.startswith("nav.noise.")}
     noise = {k: v for k, v in noise.items() if v > 0}
+    tau = {k.split(".", 2)[2]: v for k, v in params.items() if k.startswith("nav.noise_tau_s.")}
+    tau = {k: v for k, v in tau.items() if v > 0 and k in noise}
     surface = params.get("stuck.surface", "none")
     kw: dict[str, Any] = {
         "arch": arch,
@@ -127,6 +129,7 @@ def fly_arguments(params: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
         "stuck": None if surface == "none" else (surface, params.get("stuck.at_s")),
         "factors": ModelFactors.from_mapping(factors, "campaign factors") if factors else None,
         "nav_noise": noise or None,
+        "nav_noise_tau_s": tau or None,
         "nav_delay_s": float(params.get("nav.delay_s", 0.0)),
         "nav_seed": int(params["nav.seed"]),
         "record": True,

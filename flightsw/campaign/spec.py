@@ -123,8 +123,11 @@ def _targets() -> dict[str, Target]:
                            hi=SEED_MAX),
     }
     for ch in NAV_NOISE_CHANNELS:
-        t[f"nav.noise.{ch}"] = Target("float", f"white noise sigma on the nav input's "
+        t[f"nav.noise.{ch}"] = Target("float", f"noise sigma on the nav input's "
                                                f"{ch.rsplit('_', 1)[0]} (default 0)", lo=0.0)
+        t[f"nav.noise_tau_s.{ch}"] = Target(
+            "float", f"correlation time of the {ch.rsplit('_', 1)[0]} noise, s (first-order "
+                     "Gauss-Markov; default 0: white)", lo=0.0)
     for f in ModelFactors.field_names():
         if f in OFFSET_FIELDS:
             t[f"factors.{f}"] = Target("float", f"model offset {f} (default 0)")

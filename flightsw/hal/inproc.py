@@ -55,6 +55,27 @@ NAV_NOISE_CHANNELS: dict[str, tuple[tuple[int, ...], float]] = {
 }
 
 
+def nav_noise_tau(tau: dict[str, float] | None) -> np.ndarray:
+    """Correlation times (s, one per nav element; 0 = white) from named channels.
+
+    Raises
+    ------
+    ValueError
+        An unknown channel, or a negative or non-finite time.
+    """
+    out = np.zeros(N_NAV)
+    for name, value in (tau or {}).items():
+        if name not in NAV_NOISE_CHANNELS:
+            raise ValueError(f"nav noise correlation: unknown channel {name!r}; expected one "
+                             f"of {tuple(NAV_NOISE_CHANNELS)}")
+        v = float(value)
+        if not (math.isfinite(v) and v >= 0.0):
+            raise ValueError(f"nav noise correlation of {name}: a finite time >= 0 s, "
+                             f"got {value!r}")
+        out[list(NAV_NOISE_CHANNELS[name][0])] = v
+    return out
+
+
 def nav_noise_sigma(noise: dict[str, float] | np.ndarray | None) -> np.ndarray | None:
     """Standard deviations (SI, one per nav element) from named channels.
 
@@ -116,12 +137,21 @@ class InprocHal(Hal):
         is repeated.
     noise_seed
         Seed of the noise generator.
+    nav_noise_tau_s
+        ``{channel: correlation time, s}``: that channel's noise is a
+        first-order Gauss-Markov process, ``n+ = a n + sqrt(1 - a^2) sigma w``
+        with ``a = exp(-dt / tau)``, of the same standard deviation (drawn from
+        its stationary distribution at the first sample). An INS's attitude,
+        velocity and position are integrals of its inertial sensors (blended
+        with GPS): their errors wander, they do not jump from one sample to the
+        next. A channel not named (or 0) stays white, bit for bit as without.
     """
 
     def __init__(self, sim: Any, limits: OutputLimits | None = None,
                  nav_timeout_s: float = 0.05,
                  nav_noise: dict[str, float] | np.ndarray | None = None,
-                 nav_delay_s: float = 0.0, noise_seed: int = 0):
+                 nav_delay_s: float = 0.0, noise_seed: int = 0,
+                 nav_noise_tau_s: dict[str, float] | None = None):
         super().__init__(limits, nav_timeout_s, lockstep=True)
         self.sim = sim
         self.dt = float(sim.dt)
@@ -133,6 +163,17 @@ class InprocHal(Hal):
             self._noise_idx = np.nonzero(self._sigma)[0]
             self._noise_sig = self._sigma[self._noise_idx]
             self._noise = np.zeros(N_NAV)
+            tau = nav_noise_tau(nav_noise_tau_s)[self._noise_idx]
+            corr = tau > 0.0
+            # Gauss-Markov coefficients of the correlated channels (None: all white)
+            self._gm_a = (np.where(corr, np.exp(-self.dt / np.where(corr, tau, 1.0)), 0.0)
+                          if corr.any() else None)
+            if self._gm_a is not None:
+                self._gm_b = np.sqrt(1.0 - self._gm_a ** 2)
+                self._gm = np.zeros(self._noise_idx.size)
+                self._gm_started = False
+        elif nav_noise_tau_s:
+            nav_noise_tau(nav_noise_tau_s)  # its errors, even with no noise to correlate
         #: the nav input's delay, whole steps
         self.nav_delay_steps = int(round(nav_delay_s / self.dt))
         self._ring = (np.zeros((self.nav_delay_steps + 1, N_NAV))
@@ -203,7 +244,17 @@ class InprocHal(Hal):
 
     def _add_noise(self) -> None:
         nav, n = self._nav, self._noise
-        n[self._noise_idx] = self._noise_sig * self._rng.standard_normal(self._noise_idx.size)
+        w = self._noise_sig * self._rng.standard_normal(self._noise_idx.size)
+        if self._gm_a is not None:
+            g = self._gm
+            if self._gm_started:
+                g *= self._gm_a
+                g += self._gm_b * w
+            else:  # the stationary distribution: the first sample is the white one
+                g[:] = w
+                self._gm_started = True
+            w = g
+        n[self._noise_idx] = w
         n[NAV_ALT] = -n[_X0 + ZE]
         vt = nav[NAV_VT]
         n[NAV_MACH] = nav[NAV_MACH] * n[NAV_VT] / vt if vt > 0 else 0.0

@@ -241,6 +241,44 @@ def test_inproc_hal_nav_delay_is_whole_steps_and_noise_is_seeded():
     assert np.all(a[:, NAV_T] == 0.0)  # the time stamp is not noised
 
 
+def _nav_noise(seed, n=20000, **kw):
+    s = _FakeSim()
+    h = InprocHal(s, nav_noise={"position_m": 2.0, "attitude_deg": 0.5, "rate_deg_s": 0.1},
+                  noise_seed=seed, **kw)
+    out = []
+    for k in range(1, n + 1):
+        h.sleep_until(k * 0.01)
+        out.append(h.read_nav() - s.nav)
+    return np.array(out)
+
+
+def test_correlated_nav_noise_is_gauss_markov_of_the_same_sigma():
+    white = _nav_noise(3, 3000)
+    # naming no channel, or a channel without noise, leaves the white noise as it was
+    assert np.array_equal(_nav_noise(3, 3000, nav_noise_tau_s={}), white)
+    assert np.array_equal(_nav_noise(3, 3000, nav_noise_tau_s={"alpha_deg": 2.0}), white)
+    tau = 0.5
+    gm = _nav_noise(3, nav_noise_tau_s={"attitude_deg": tau, "position_m": tau})
+    x = NAV_X.start
+    # the channels left white are the white ones, draw for draw
+    np.testing.assert_array_equal(gm[:3000, x + 9], white[:, x + 9])
+    a = math.exp(-0.01 / tau)  # analytic lag-1 autocorrelation of the discrete process
+    for i, sigma in ((x, 2.0), (x + 6, 0.5 * math.pi / 180)):
+        v = gm[:, i]
+        # 20000 samples, 50 per correlation time: ~400 independent ones, so sigma
+        # within 12 % (3.4 standard errors); the seed is fixed
+        assert v.std() == pytest.approx(sigma, rel=0.12)
+        assert np.corrcoef(v[:-1], v[1:])[0, 1] == pytest.approx(a, abs=0.01)
+        assert np.corrcoef(v[:-50], v[50:])[0, 1] == pytest.approx(a ** 50, abs=0.12)
+    w = white[:, x + 6]
+    assert abs(np.corrcoef(w[:-1], w[1:])[0, 1]) < 0.06  # white stays uncorrelated
+    np.testing.assert_array_equal(gm[:, NAV_ALT], -gm[:, x + 2])  # one altitude still
+    for bad, words in (({"heading_deg": 1.0}, "unknown channel 'heading_deg'"),
+                       ({"position_m": -1.0}, "finite time >= 0 s")):
+        with pytest.raises(ValueError, match=words):
+            InprocHal(_FakeSim(), nav_noise={"position_m": 1.0}, nav_noise_tau_s=bad)
+
+
 # -------------------------------------------------------------------- on Ray
 
 
