@@ -245,9 +245,10 @@ def parts(repeats: int = 7, n: int = 3000) -> dict:
     replayed as in the comparison); ``kernel``: its one compiled
     call (``sim.model.sim_step``) from a compiled loop, i.e. without the
     dispatch; ``dispatch``: a compiled no-op taking the same arguments from
-    Python (the type checks and unboxing of ~30 arrays, the aerodynamic tables'
-    tuple of them ``dispatch_tables``); ``aero_x4``: the four RK4 stages'
-    aerodynamic build-ups (``sim.aero.buildup.aero_fm``) from a compiled loop;
+    Python (the type checks and unboxing of its arrays; the aerodynamic tables'
+    two packed arrays, ``sim.aero.buildup.pack_tables``, ``dispatch_tables``);
+    ``aero_x4``: the four RK4 stages' aerodynamic build-ups
+    (``sim.aero.buildup.aero_fm``) from a compiled loop;
     ``turbulence``: one Dryden step (``DrydenTurbulence.step``). The rest of
     ``step`` is Python (stuck and turbulence checks, the hook, the time).
     """
@@ -263,15 +264,15 @@ def parts(repeats: int = 7, n: int = 3000) -> dict:
     ws0 = sim._ws.copy()
     ab0 = sim._ab.copy()
     p = sim.plant
-    args = (sim._ws, sim._ab, p.params, p.tabs, sim._n, sim.quat, sim.force_input, sim.dt, 0.0,
-            sim._idle)
+    args = (sim._ws, sim._ab, p.params, p.tab_f, p.tab_i, sim._n, sim.quat, sim.force_input,
+            sim.dt, 0.0, sim._idle)
 
     @numba.njit
-    def kernel_loop(m, u, ws, ab, pp, tabs, nx, quat, force, dt, t, idle, ws0, ab0):
+    def kernel_loop(m, u, ws, ab, pp, tf, ti, nx, quat, force, dt, t, idle, ws0, ab0):
         for _ in range(m):
             ws[:] = ws0
             ab[:] = ab0
-            sim_step(u, ws, ab, pp, tabs, nx, quat, force, dt, t, idle)
+            sim_step(u, ws, ab, pp, tf, ti, nx, quat, force, dt, t, idle)
 
     @numba.njit
     def copy_loop(m, ws, ab, ws0, ab0):
@@ -280,11 +281,11 @@ def parts(repeats: int = 7, n: int = 3000) -> dict:
             ab[:] = ab0
 
     @numba.njit
-    def noop(u, ws, ab, pp, tabs, nx, quat, force, dt, t, idle):
+    def noop(u, ws, ab, pp, tf, ti, nx, quat, force, dt, t, idle):
         return 0
 
     @numba.njit
-    def noop_tables(tabs):
+    def noop_tables(tf, ti):
         return 0
 
     fc = sim._fc
@@ -329,7 +330,7 @@ def parts(repeats: int = 7, n: int = 3000) -> dict:
            "kernel": best(lambda m: kernel_loop(m, u, *args, ws0, ab0))
            - best(lambda m: copy_loop(m, sim._ws, sim._ab, ws0, ab0)),
            "dispatch": best(py_loop(lambda: noop(u, *args))),
-           "dispatch_tables": best(py_loop(lambda: noop_tables(p.tabs))),
+           "dispatch_tables": best(py_loop(lambda: noop_tables(p.tab_f, p.tab_i))),
            "aero_x4": best(lambda m: aero_loop(m, p.tabs, p.geom, *a, surf, fc[FC_QBAR], out6,
                                                 comp, coef, p.fa)),
            "turbulence": best(py_loop(lambda: turb.step(5000.0, 140.0)))}

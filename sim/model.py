@@ -52,7 +52,7 @@ import numpy as np
 
 from sim import eom
 from sim.actuators import AB_STAGES, actuators_advance
-from sim.aero.buildup import G_ARMX, AeroModel, aero_fm
+from sim.aero.buildup import G_ARMX, AeroModel, aero_fm, unpack_tables
 from sim.engine import (
     N_ENGINE_PARAMS,
     P_TAU,
@@ -308,20 +308,22 @@ def rk4_step(x, quat, dt, t, surf, thrust, ext, wind_ned, gust_b, tabs, geom, en
 
 
 @njit
-def sim_step(u, ws, ab, pp, tabs, n, quat, force_input, dt, t, idle):
+def sim_step(u, ws, ab, pp, tab_f, tab_i, n, quat, force_input, dt, t, idle):
     """One simulator step in one compiled call: actuators, engine, RK4, nav.
 
     ``u``: the command (5,) [surfaces rad, throttle], or the six body forces
     and moments of the force-input airframe (``force_input``). ``ws``: the
     simulator's workspace (``WS_*`` layout), its turbulence already sampled into
     the gust slot; ``ab``: the actuator buffer (``sim.actuators.AB_*``); ``pp``:
-    the plant's parameters (``PP_*``); ``tabs``: the aerodynamic tables; ``n``:
+    the plant's parameters (``PP_*``); ``tab_f``, ``tab_i``: the aerodynamic
+    tables packed (:func:`sim.aero.buildup.pack_tables`); ``n``:
     12 (Euler) or 13 (quaternion) states. Does what
     :meth:`sim.actuators.Actuators.step_stages`, :func:`sim.engine.engine_stages`
     (throttle clipped to ``[idle, 1]``, density at the start of the step) and
     :func:`rk4_step` do, in that order, on views of these buffers; returns the
     clamp mask.
     """
+    tabs = unpack_tables(tab_f, tab_i)
     x = ws[WS_X:WS_X + n]
     k = ws[WS_K:WS_K + 4 * n].reshape((4, n))
     xt = ws[WS_XT:WS_XT + n]
@@ -412,6 +414,7 @@ class Plant:
         self.airframe = airframe
         self.aero = aero if aero is not None else AeroModel.load(airframe)
         self.tabs = self.aero.tabs
+        self.tab_f, self.tab_i = self.aero.tables.packed
         # the nominal values; the kernel arrays below are these times the factors
         self._geom0 = self.aero.geom.copy()
         if self._geom0.shape != (N_GEOM,):
@@ -901,7 +904,8 @@ class Simulator:
                 self._gust[:] = self._turb.step(self._fc[FC_ALT], self._fc[FC_VT])
         # actuators' and engine's trajectories over the step (start, middle, end: the RK4
         # stage times; they depend on the held commands only), then RK4 with them moving
-        m = sim_step(u, self._ws, self._ab, self.plant.params, self.plant.tabs, self._n,
+        m = sim_step(u, self._ws, self._ab, self.plant.params, self.plant.tab_f,
+                     self.plant.tab_i, self._n,
                      self.quat, self.force_input, self.dt, self.t, self._idle)
         self.clamp_mask = int(m)
         if self.loads_hook is not None:

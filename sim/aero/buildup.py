@@ -108,6 +108,8 @@ class AeroTables:
     tabs: tuple
     meta: dict
     path: str
+    #: ``tabs`` packed (:func:`pack_tables`): what the simulator's step is given
+    packed: tuple = ()
 
 
 def load_tables(path: str | Path | None = None) -> AeroTables:
@@ -164,7 +166,7 @@ def load_tables(path: str | Path | None = None) -> AeroTables:
     idx = np.zeros(_N_STENCIL, dtype=np.int64)
     w = np.zeros(_N_STENCIL)
     buf = np.zeros(64)  # 0-36 the lookups, 40-59 CM(alpha = 0) for a perturbed slope
-    tabs = (
+    arrays = (
         alpha, alt, mach, sd,  # 0-3
         f(dgrid), diff_tab,  # 4-5
         sym_alt, f(sgrid), f(stab, dtype=float), sym_cd_alpha, f(sdcd, dtype=float),  # 6-10
@@ -172,8 +174,92 @@ def load_tables(path: str | Path | None = None) -> AeroTables:
         vmach, vrud_g, vrud, vdiff_g, vdiff, dummy, vbeta2,  # 16-22
         idx, w, buf,  # 23-25 scratch
     )
+    packed = pack_tables(arrays)
     meta = json.loads(str(d["meta"])) if "meta" in d else {}
-    return AeroTables(tabs=tabs, meta=meta, path=str(path))
+    return AeroTables(tabs=tables_view(*packed), meta=meta, path=str(path), packed=packed)
+
+
+#: dimensions of the kernel's table tuple, entry by entry (23, the int scratch ``idx``)
+_TAB_NDIM = (1, 1, 1, 4, 1, 4, 1, 1, 4, 1, 4, 1, 1, 4, 1, 4, 1, 1, 3, 1, 3, 1, 3, 1, 1, 1)
+_TAB_IDX = 23
+_HDR = 6  # per entry: offset, four dimensions (1 beyond ndim), size
+
+
+def pack_tables(arrays: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel's table tuple as two arrays: every float entry in one, the layout in the other.
+
+    A compiled call unboxes each array it is given (numba checks its type and
+    builds its descriptor): the tuple of 26 costs about 4.6 us a call, two arrays
+    a fraction of that. ``floats`` holds the float entries back to back (an
+    entry that is the same array as an earlier one, a shared grid, is stored
+    once, at the same offset, so that its views are one array again);
+    ``ints`` holds ``_HDR`` numbers per entry (offset, the four dimensions,
+    the size), then the int scratch. :func:`unpack_tables` (compiled) and
+    :func:`tables_view` (Python) rebuild the tuple as views of them.
+    """
+    offsets: dict[int, int] = {}
+    chunks = []
+    n = 0
+    hdr = np.zeros(_HDR * len(arrays), dtype=np.int64)
+    for k, a in enumerate(arrays):
+        if a.ndim != _TAB_NDIM[k]:
+            raise ValueError(f"aero table entry {k}: {a.ndim} dimensions, expected "
+                             f"{_TAB_NDIM[k]}")
+        if k == _TAB_IDX:
+            off = 0
+        elif id(a) in offsets:
+            off = offsets[id(a)]
+        else:
+            off = offsets[id(a)] = n
+            chunks.append(np.ascontiguousarray(a, dtype=float).ravel())
+            n += a.size
+        shape = tuple(a.shape) + (1,) * (4 - a.ndim)
+        hdr[_HDR * k:_HDR * (k + 1)] = (off, *shape, a.size)
+    floats = np.concatenate(chunks)
+    ints = np.concatenate([hdr, np.zeros(arrays[_TAB_IDX].size, dtype=np.int64)])
+    hdr_len = hdr.size
+    ints[_HDR * _TAB_IDX] = hdr_len  # the int scratch lives after the layout
+    return floats, ints
+
+
+def tables_view(floats: np.ndarray, ints: np.ndarray) -> tuple:
+    """The kernel's table tuple as numpy views of :func:`pack_tables`' arrays."""
+    out = []
+    for k, nd in enumerate(_TAB_NDIM):
+        off, s0, s1, s2, s3, size = (int(v) for v in ints[_HDR * k:_HDR * (k + 1)])
+        src = ints if k == _TAB_IDX else floats
+        out.append(src[off:off + size].reshape((s0, s1, s2, s3)[:nd]))
+    return tuple(out)
+
+
+@njit
+def _t1(f, h, k):
+    o = h[_HDR * k]
+    return f[o:o + h[_HDR * k + 5]]
+
+
+@njit
+def _t3(f, h, k):
+    b = _HDR * k
+    return f[h[b]:h[b] + h[b + 5]].reshape((h[b + 1], h[b + 2], h[b + 3]))
+
+
+@njit
+def _t4(f, h, k):
+    b = _HDR * k
+    return f[h[b]:h[b] + h[b + 5]].reshape((h[b + 1], h[b + 2], h[b + 3], h[b + 4]))
+
+
+@njit
+def unpack_tables(f, h):
+    """:func:`tables_view` in compiled code: the table tuple from the two packed arrays."""
+    return (_t1(f, h, 0), _t1(f, h, 1), _t1(f, h, 2), _t4(f, h, 3),
+            _t1(f, h, 4), _t4(f, h, 5),
+            _t1(f, h, 6), _t1(f, h, 7), _t4(f, h, 8), _t1(f, h, 9), _t4(f, h, 10),
+            _t1(f, h, 11), _t1(f, h, 12), _t4(f, h, 13), _t1(f, h, 14), _t4(f, h, 15),
+            _t1(f, h, 16), _t1(f, h, 17), _t3(f, h, 18), _t1(f, h, 19), _t3(f, h, 20),
+            _t1(f, h, 21), _t3(f, h, 22),
+            _t1(h, h, _TAB_IDX), _t1(f, h, 24), _t1(f, h, 25))
 
 
 def geometry_vector(af: Airframe) -> np.ndarray:
