@@ -130,3 +130,50 @@ def test_clamped_axes_reported(thesis_point):
     assert {"alpha", "mach", "altitude"} <= set(r["clamped"])
     r = model.evaluate(ALPHA, 0.0, VT, 0.44, ALT, np.zeros(4), qbar=qbar)
     assert r["clamped"] == []
+
+
+def test_shared_stencils_give_the_lookups_of_each_table_alone():
+    """The build-up computes each axis' stencil once and shares it between the tables
+    on that axis; each term must still be, to the bit, that table's own lookup."""
+    from sim.aero.buildup import load_tables
+    from sim.aero.interp import interp_nd
+
+    af = load_airframe("default")
+    model = AeroModel.load(af)
+    (ga, gh, gm, sd, dgrid, dtab, sh, sg, st, sca, sdcd, fh, fg, ft, *_) = load_tables().tabs
+    for a_deg, alt, mach, ds, df, dd in ((3.1, 5000.0, 0.45, -2.3, 5.5, 1.7),
+                                          (11.0, 730.0, 0.21, 7.9, 12.0, -4.2),
+                                          (-1.0, 9100.0, 0.66, 0.0, 0.0, 0.0)):
+        surf = np.array([0.0, (ds + dd / 2) * DEG, (ds - dd / 2) * DEG, df * DEG])
+        ev = model.evaluate(a_deg * DEG, 0.0, 150.0, mach, alt, surf, qbar=1e4)
+        c = ev["components"]
+        # the table inputs in degrees as the kernel forms them from the radians
+        r2d = 57.29577951308232
+        a_deg = a_deg * DEG * r2d
+        ds = 0.5 * (surf[1] + surf[2]) * r2d
+        dd = (surf[1] - surf[2]) * r2d
+        df = surf[3] * r2d
+        s, _ = interp_nd((ga, gh, gm), sd, (a_deg, alt, mach))
+        e, _ = interp_nd((sg, sh, gm), st, (ds, alt, mach))
+        d, _ = interp_nd((dgrid, gh, gm), dtab, (abs(dd), alt, mach))
+        assert c["CM"]["alpha"] == s[2] and c["CD"]["alpha"] == s[0]
+        assert c["CL"]["elevon"] == e[0] and c["CM"]["elevon"] == e[1]
+        assert c["Cl"]["elevon"] == math.copysign(d[0], dd if dd else 1.0)
+        if df:
+            f, _ = interp_nd((fg, fh, gm), ft, (df, alt, mach))
+            assert c["CL"]["flap"] == f[0] and c["CM"]["flap"] == f[1]
+
+
+def test_packed_tables_are_the_tables_with_equal_grids_shared():
+    from sim.aero.buildup import load_tables, pack_tables, tables_view, unpack_tables
+
+    t = load_tables()
+    again = tables_view(*pack_tables(t.tabs))
+    for a, b in zip(t.tabs[:23], again[:23], strict=True):
+        assert a.shape == b.shape and np.array_equal(a, b)
+    # the elevon drag's alpha grid equals the static tables' one: one array, one stencil
+    assert np.array_equal(t.tabs[9], t.tabs[0]) and t.tabs[9].ctypes.data == t.tabs[0].ctypes.data
+    # the compiled unpacking gives views of the very same memory as the Python tuple
+    u = unpack_tables(*t.packed)
+    assert [x.ctypes.data for x in u] == [x.ctypes.data for x in t.tabs]
+    assert [x.shape for x in u] == [x.shape for x in t.tabs]
