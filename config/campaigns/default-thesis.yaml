@@ -10,8 +10,8 @@
 kind: campaign
 name: default-thesis
 extends: default
-description: thesis-pinv and thesis-force on the default mission over the default dispersions, paired run for run with the default campaign's first 200 runs
-runs: 200
+description: thesis-pinv and thesis-force on the default mission over the default dispersions, paired run for run with the default campaign's first 100 runs
+runs: 100
 parameters:
   arch: {dist: grid, values: [thesis-pinv, thesis-force]}
 report:
