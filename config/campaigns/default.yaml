@@ -5,9 +5,8 @@
 # +-20 to 25 %, mass and inertia, engine and actuators, nav noise and delay,
 # moderate turbulence on a new seed every run.
 #   python -m flightsw campaign default --workers 2 --out out/campaign-default
-# About 25 s of wall time per run per free core here (the coupled simulator step
-# and the margins design): 300 runs took 96 min on two shared cores, about 65 min
-# on two free ones (--resume finishes an interrupted one).
+# About 25 s of wall time per flight flown to the end per free core here (a
+# departed run stops early); --resume finishes an interrupted campaign.
 kind: campaign
 name: default
 description: lq-alloc (ours-gust) on the default mission, 300 runs over the default model, sensor and turbulence dispersions
