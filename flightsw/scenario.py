@@ -341,7 +341,10 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
     log = {"t": log_t[:n], "x": log_x[:n], "ref": log_ref[:n], "surfaces": log_surf[:n],
            "thrust": log_thrust[:n], "unmet": log_unmet[:n], "alpha": log_alpha[:n],
            "saturated": log_sat[:n], "flap_from_trim": log_flap[:n]}
-    metrics = score(scn, af, log, arch)
+    # the servos' rate limit is the flown simulator's: a campaign's actuator_rate
+    # factor makes the physical servo faster or slower than the nominal airframe's
+    rate_scale = 1.0 if factors is None else float(factors.actuator_rate)
+    metrics = score(scn, af, log, arch, rate_scale=rate_scale)
     metrics["departed"] = bool(n < int(round(T / scn.dt)))
     if stuck_info is not None:
         chain = app.chain
@@ -350,7 +353,7 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
         t_det = chain.stuck_t if chain.stuck_mask & (1 << i) else math.nan
         t0 = stuck_info["at_s"]
         t1 = min(stuck_info["leg_end_s"], float(n * scn.dt))
-        lm = leg_metrics(af, log, t0, t1, scn.dt)
+        lm = leg_metrics(af, log, t0, t1, scn.dt, rate_scale=rate_scale)
         # in the air but not under control: banked off the reference by more than
         # the mission's bank limit
         lost = bool(lm and lm["max_bank_error_deg"] > app.mission.limits.max_bank_rad / DEG)
@@ -387,7 +390,8 @@ def fly(scn: Scenario, arch: str = "lq-alloc", actuators: str = "realistic",
     return {"metrics": metrics, "log": log if record else None}
 
 
-def leg_metrics(af, log: dict, t0: float, t1: float, dt: float) -> dict:
+def leg_metrics(af, log: dict, t0: float, t1: float, dt: float,
+                rate_scale: float = 1.0) -> dict:
     """Metrics of the flight between times ``t0`` and ``t1`` (a leg, or its rest).
 
     ``max_path_error_m`` (horizontal distance to the reference),
@@ -395,7 +399,8 @@ def leg_metrics(af, log: dict, t0: float, t1: float, dt: float) -> dict:
     ``time_at_limit_s`` (a surface within 0.01 deg of its stop or at its rate
     limit), ``limit_violations``, ``max_surface_deg`` (rudder and elevons),
     ``flap_range_deg``, ``saturated_fraction`` (the allocator left demand
-    unmet), over the ticks in ``[t0, t1)``.
+    unmet), over the ticks in ``[t0, t1)``. ``rate_scale``: the flown servos'
+    rate limit over the airframe's (a model perturbation's ``actuator_rate``).
     """
     t = log["t"]
     sel = (t >= t0 - 0.5 * dt) & (t < t1 - 0.5 * dt)
@@ -409,8 +414,9 @@ def leg_metrics(af, log: dict, t0: float, t1: float, dt: float) -> dict:
     lim = np.array([act.rudder_limit_rad, act.elevon_limit_rad, act.elevon_limit_rad,
                     act.flap_max_rad])
     rate = (surf - s_prev) / dt
-    at_limit = (np.abs(surf) >= lim - 0.01 * DEG) | (np.abs(rate) >= 0.999 * act.rate_limit_rad_s)
-    viol = (np.abs(surf) > lim + 1e-9) | (np.abs(rate) > act.rate_limit_rad_s * (1 + 1e-6) + 1e-9)
+    rate_lim = act.rate_limit_rad_s * rate_scale
+    at_limit = (np.abs(surf) >= lim - 0.01 * DEG) | (np.abs(rate) >= 0.999 * rate_lim)
+    viol = (np.abs(surf) > lim + 1e-9) | (np.abs(rate) > rate_lim * (1 + 1e-6) + 1e-9)
     psi_r = ref[:, 8]
     cross = -np.sin(psi_r) * (x[:, 0] - ref[:, 0]) + np.cos(psi_r) * (x[:, 1] - ref[:, 1])
     return {
@@ -428,8 +434,13 @@ def leg_metrics(af, log: dict, t0: float, t1: float, dt: float) -> dict:
     }
 
 
-def score(scn: Scenario, af, log: dict, arch: str) -> dict:
-    """The issue's metrics from a flight log."""
+def score(scn: Scenario, af, log: dict, arch: str, rate_scale: float = 1.0) -> dict:
+    """The issue's metrics from a flight log.
+
+    ``rate_scale``: the flown servos' rate limit over the airframe's (a
+    campaign's ``actuator_rate`` factor): a surface is at or beyond its rate
+    limit against the servo that flew, not the nominal one.
+    """
     t = log["t"]
     x = log["x"]
     ref = log["ref"]
@@ -450,8 +461,9 @@ def score(scn: Scenario, af, log: dict, arch: str) -> dict:
                     act.flap_max_rad])
     rate = np.vstack([np.zeros((1, 4)), np.diff(surf, axis=0) / dt])
     pos_viol = np.abs(surf) > lim + 1e-9
-    rate_viol = np.abs(rate) > act.rate_limit_rad_s * (1 + 1e-6) + 1e-9
-    at_limit = (np.abs(surf) >= lim - 0.01 * DEG) | (np.abs(rate) >= 0.999 * act.rate_limit_rad_s)
+    rate_lim = act.rate_limit_rad_s * rate_scale
+    rate_viol = np.abs(rate) > rate_lim * (1 + 1e-6) + 1e-9
+    at_limit = (np.abs(surf) >= lim - 0.01 * DEG) | (np.abs(rate) >= 0.999 * rate_lim)
     if arch == "thesis-force":
         pos_viol[:] = False
         rate_viol[:] = False

@@ -392,3 +392,26 @@ def test_a_bad_campaign_file_is_one_line_and_exit_2(tmp_path, capsys):
     assert main(["campaign", str(p)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and str(p) in err and "'runs'" in err
+
+
+def test_a_faster_servo_is_not_a_rate_limit_violation():
+    """The actuator_rate factor makes the flown servo faster or slower than the
+    nominal airframe's: its surfaces are judged against the servo that flew."""
+    from flightsw.scenario import leg_metrics
+    from src_common.config import load_airframe
+
+    af = load_airframe("default")
+    rate = af.actuators.rate_limit_rad_s
+    dt = 0.01
+    n = int(0.8 * af.actuators.elevon_limit_rad / (1.05 * rate * dt))  # inside its stops
+    assert n > 5
+    t = np.arange(n) * dt
+    surf = np.zeros((n, 4))
+    surf[:, 1] = 1.05 * rate * t  # an elevon slewing 5 % faster than the nominal limit
+    log = {"t": t, "x": np.zeros((n, 12)), "ref": np.zeros((n, 12)), "surfaces": surf,
+           "saturated": np.zeros(n, dtype=bool)}
+    assert leg_metrics(af, log, 0.0, 1.0, dt)["limit_violations"] == n - 1
+    faster = leg_metrics(af, log, 0.0, 1.0, dt, rate_scale=1.1)
+    assert faster["limit_violations"] == 0 and faster["time_at_limit_s"] == 0.0
+    slower = leg_metrics(af, log, 0.0, 1.0, dt, rate_scale=0.9)
+    assert slower["limit_violations"] == n - 1
