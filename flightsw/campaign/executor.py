@@ -39,8 +39,13 @@ def import_ray() -> Any:
     """The ``ray`` module, or :class:`Unavailable` naming how to install it."""
     try:
         import ray
-    except ImportError:
-        raise Unavailable(INSTALL_HINT) from None
+    except ImportError as exc:
+        import importlib.util
+
+        if importlib.util.find_spec("ray") is None:
+            raise Unavailable(INSTALL_HINT) from None
+        # installed, but its import failed: say why rather than "not installed"
+        raise Unavailable(f"Ray is installed but cannot be imported: {exc}") from None
     return ray
 
 

@@ -385,6 +385,28 @@ def test_without_ray_the_command_says_how_to_install_it(tmp_path, monkeypatch, c
     assert err.count("\n") == 0 and "pip install" in err and "ray" in err
 
 
+def test_a_ray_that_fails_to_import_is_not_called_missing(tmp_path, monkeypatch, capsys):
+    import builtins
+
+    from flightsw.cli import main
+    from flightsw.launch import EXIT_UNAVAILABLE
+
+    real = builtins.__import__
+
+    def broken(name, *a, **kw):
+        if name == "ray":
+            raise ImportError("libray.so: cannot open shared object file")
+        return real(name, *a, **kw)
+
+    monkeypatch.delitem(sys.modules, "ray", raising=False)
+    monkeypatch.setattr(builtins, "__import__", broken)
+    p = _write(tmp_path, GOOD)
+    assert main(["campaign", str(p), "--out", str(tmp_path / "o")]) == EXIT_UNAVAILABLE
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "installed but cannot be imported" in err
+    assert "libray.so" in err
+
+
 def test_a_bad_campaign_file_is_one_line_and_exit_2(tmp_path, capsys):
     from flightsw.cli import main
 
