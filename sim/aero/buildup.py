@@ -282,6 +282,16 @@ def _same(a, b):
 
 
 @njit
+def _stencil_on(grid, base, x, idx, w, o_base, o_own):
+    """Offset of the stencil of ``x`` on ``grid``: ``base``'s (at ``o_base``, already
+    computed for the same ``x``) when ``grid`` is that array, else computed at ``o_own``."""
+    if _same(grid, base):
+        return o_base
+    axis_weights(grid, x, idx, w, o_own)
+    return o_own
+
+
+@njit
 def aero_coefficients(tabs, geom, alpha, beta, vt, mach, alt, surf, p, q, r, comp, coef, fa):
     """Thesis 3.5-3.10: fill ``comp[6, 5]`` (terms) and ``coef[6]`` (sums).
 
@@ -316,10 +326,7 @@ def aero_coefficients(tabs, geom, alpha, beta, vt, mach, alt, surf, p, q, r, com
     mm = axis_weights(gm, mach, idx, w, _O_MACH)
     msh = axis_weights(sh, alt, idx, w, _O_SYM_ALT)
     msg = axis_weights(sg, ds, idx, w, _O_SYM)
-    o_sca = _O_ALPHA
-    if not _same(sca, ga):
-        o_sca = _O_SYM_ALPHA
-        axis_weights(sca, a_deg, idx, w, o_sca)
+    o_sca = _stencil_on(sca, ga, a_deg, idx, w, _O_ALPHA, _O_SYM_ALPHA)
     mask = ma | mh * 2 | mm * 4 | msg * 8 | msh * 2
     s = buf[0:20]
     contract3(sd, idx, w, _O_ALPHA, _O_ALT, _O_MACH, s)
@@ -334,10 +341,7 @@ def aero_coefficients(tabs, geom, alpha, beta, vt, mach, alt, surf, p, q, r, com
     if df != 0.0:
         mfg = axis_weights(fg, df, idx, w, _O_FLAP)
         mfh = axis_weights(fh, alt, idx, w, _O_FLAP_ALT)
-        o_fca = _O_ALPHA
-        if not _same(fca, ga):
-            o_fca = _O_FLAP_ALPHA
-            axis_weights(fca, a_deg, idx, w, o_fca)
+        o_fca = _stencil_on(fca, ga, a_deg, idx, w, _O_ALPHA, _O_FLAP_ALPHA)
         fv = buf[24:28]
         contract3(ft, idx, w, _O_FLAP, _O_FLAP_ALT, _O_MACH, fv)
         mask |= mfg * 64 | mfh * 2
@@ -351,10 +355,7 @@ def aero_coefficients(tabs, geom, alpha, beta, vt, mach, alt, surf, p, q, r, com
     contract3(dtab, idx, w, _O_DIFF, _O_ALT, _O_MACH, dv)
     cl_diff = dv[0] if dd >= 0.0 else -dv[0]
     # vortex-lattice lateral data
-    o_vm = _O_MACH
-    if not _same(vm, gm):
-        o_vm = _O_VLM_MACH
-        axis_weights(vm, mach, idx, w, o_vm)
+    o_vm = _stencil_on(vm, gm, mach, idx, w, _O_MACH, _O_VLM_MACH)
     rv = buf[29:32]
     mask |= axis_weights(vrg, dr, idx, w, _O_RUDDER) * 32
     contract2(vr, idx, w, _O_RUDDER, o_vm, rv)
