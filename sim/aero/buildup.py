@@ -206,7 +206,7 @@ def pack_tables(arrays: tuple) -> tuple[np.ndarray, np.ndarray]:
             raise ValueError(f"aero table entry {k}: {a.ndim} dimensions, expected "
                              f"{_TAB_NDIM[k]}")
         if k == _TAB_IDX:
-            off = 0
+            off = hdr.size  # the int scratch lives after the layout
         elif id(a) in offsets:
             off = offsets[id(a)]
         else:
@@ -217,8 +217,6 @@ def pack_tables(arrays: tuple) -> tuple[np.ndarray, np.ndarray]:
         hdr[_HDR * k:_HDR * (k + 1)] = (off, *shape, a.size)
     floats = np.concatenate(chunks)
     ints = np.concatenate([hdr, np.zeros(arrays[_TAB_IDX].size, dtype=np.int64)])
-    hdr_len = hdr.size
-    ints[_HDR * _TAB_IDX] = hdr_len  # the int scratch lives after the layout
     return floats, ints
 
 
